@@ -44,6 +44,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot import _kernels as _kern
 from autopilot.design import GainSet
 from autopilot.mixer import Mixer
 from autopilot.vehicle import VehicleParams
@@ -272,106 +273,79 @@ def _i_bound(ki: NDArray | float, i_limit: NDArray | float) -> NDArray:
     return np.where(ki_arr > 0, np.asarray(i_limit) / np.where(ki_arr > 0, ki_arr, 1.0), 0.0)
 
 
-def _c(x: float) -> NDArray[np.float64]:
-    """A 0-d float64 array: as an operand it costs numpy less than a Python float."""
-    return np.array(float(x))
-
-
 @dataclass(frozen=True, slots=True, eq=False)  # holds arrays: == would be ambiguous
 class _StepConstants:
-    """What :meth:`Cascade.step` needs from the airframe, gains and config, computed once.
+    """What the compiled step needs from the airframe, gains, mixer and config, packed once.
 
-    For tens of drones a step costs numpy's per-call overhead, not arithmetic, so the
-    step is written with as few numpy calls as possible; scalars are 0-d arrays (cheaper
-    operands than Python floats).
+    ``consts`` is indexed by ``autopilot._kernels.C_*``; ``gains`` (7, 3) holds, per axis,
+    kp_v, ki_v, the velocity integrator clamp i_limit / ki, kp_r, ki_r, kd_r and the rate
+    integrator clamp (0 where ki = 0: no integral).
     """
 
-    dt: float  #: the design period 1 / autopilot_hz, s
-    max_speed: NDArray[np.float64]
-    alt_kp: NDArray[np.float64]
-    v_down: NDArray[np.float64]  #: -max_descent
-    v_up: NDArray[np.float64]
-    kp_v: NDArray[np.float64]  #: (3,) velocity PI, [xy, xy, z]
-    ki_v: NDArray[np.float64]
-    bound_v: NDArray[np.float64]  #: (3,) integrator clamp i_limit / ki
-    neg_bound_v: NDArray[np.float64]
-    cxy_m: NDArray[np.float64] | None  #: c_xy / m (None: no drag)
-    cz_m: NDArray[np.float64] | None  #: c_z / m
-    grav: NDArray[np.float64]
-    fz_lo: NDArray[np.float64]  #: lowest vertical specific thrust of the translational loops
-    fz_hi: NDArray[np.float64]
-    fz_hi_sq: NDArray[np.float64]
-    tan_tilt: NDArray[np.float64]
-    mass: NDArray[np.float64]
-    min_thrust: NDArray[np.float64]
-    max_thrust: NDArray[np.float64]
-    kp_angle: NDArray[np.float64]
-    kp_yaw: NDArray[np.float64]
-    max_yaw_rate: NDArray[np.float64]
-    neg_max_yaw_rate: NDArray[np.float64]
-    kp_r: NDArray[np.float64]  #: (3,) rate PID, [roll, pitch, yaw]
-    ki_r: NDArray[np.float64]
-    kd_r: NDArray[np.float64]
-    kd_dt: NDArray[np.float64]  #: kd / dt
-    bound_r: NDArray[np.float64]
-    neg_bound_r: NDArray[np.float64]
-    inertia_t: NDArray[np.float64]  #: (3, 3) Jᵀ
-    #: (3,) J's diagonal when J is diagonal (principal body axes), else None
-    inertia_diag: NDArray[np.float64] | None
-    #: (3,) J_{i+2} − J_{i+1}: ω × Jω = ω_{i+1} ω_{i+2} (J_{i+2} − J_{i+1}) for diagonal J
-    gyro_coef: NDArray[np.float64] | None
+    consts: NDArray[np.float64]  #: (N_CONSTS,)
+    gains: NDArray[np.float64]  #: (7, 3)
+    inertia: NDArray[np.float64]  #: (3, 3) J, kg m²
+    inverse: NDArray[np.float64]  #: (k, 4) mixer B = pinv(A)
+    allocation: NDArray[np.float64]  #: (4, k) mixer A
+    room: NDArray[np.float64]  #: (k, k) mixer stage-1 room ω_max²/b_j − ω_min²/b_i
+    flags: int  #: F_CRAB | F_DRAG_FF | F_FOLLOW_YAW
 
     @classmethod
-    def of(cls, v: VehicleParams, g: GainSet, cfg: CascadeConfig) -> _StepConstants:
+    def of(cls, v: VehicleParams, g: GainSet, cfg: CascadeConfig, mixer: Mixer) -> _StepConstants:
         m = v.mass_kg
         t_range = v.max_thrust_n - v.min_thrust_n
         t_lo = v.min_thrust_n + cfg.thrust_reserve * t_range
         t_hi = v.max_thrust_n - cfg.thrust_reserve * t_range
-        kp_v = np.array([g.vel_xy.kp, g.vel_xy.kp, g.vz.kp])
+        c = np.zeros(_kern.N_CONSTS)
+        c[_kern.C_DT] = g.dt_s
+        c[_kern.C_MAX_SPEED] = v.max_speed_mps
+        c[_kern.C_ALT_KP] = g.alt.kp
+        c[_kern.C_V_DOWN] = -cfg.max_descent_mps
+        c[_kern.C_V_UP] = cfg.max_climb_mps
+        c[_kern.C_CXY_M] = v.drag_coeff_xy_n_per_mps2 / m
+        c[_kern.C_CZ_M] = v.drag_coeff_z_n_per_mps2 / m
+        c[_kern.C_GRAV] = v.gravity_mps2
+        c[_kern.C_FZ_LO] = t_lo / m
+        c[_kern.C_FZ_HI] = t_hi / m
+        c[_kern.C_TAN_TILT] = math.tan(v.max_tilt_rad)
+        c[_kern.C_MASS] = m
+        c[_kern.C_MIN_THRUST] = v.min_thrust_n
+        c[_kern.C_MAX_THRUST] = v.max_thrust_n
+        c[_kern.C_KP_ANGLE] = g.angle_rp.kp
+        c[_kern.C_KP_YAW] = g.angle_yaw.kp
+        c[_kern.C_MAX_YAW_RATE] = cfg.max_yaw_rate_radps
+        c[_kern.C_YAW_MIN_SPEED] = cfg.yaw_follow_min_speed_mps
+        c[_kern.C_MIN_SPEED_SQ] = mixer.min_speed_sq
+        c[_kern.C_MAX_SPEED_SQ] = mixer.max_speed_sq
         ki_v = np.array([g.vel_xy.ki, g.vel_xy.ki, g.vz.ki])
-        bound_v = _i_bound(ki_v, np.array([g.vel_xy.i_limit, g.vel_xy.i_limit, g.vz.i_limit]))
         ki_r = np.array([g.rate_rp.ki, g.rate_rp.ki, g.rate_yaw.ki])
-        bound_r = _i_bound(
-            ki_r, np.array([g.rate_rp.i_limit, g.rate_rp.i_limit, g.rate_yaw.i_limit])
+        gains = np.array(
+            [
+                [g.vel_xy.kp, g.vel_xy.kp, g.vz.kp],
+                ki_v,
+                _i_bound(ki_v, np.array([g.vel_xy.i_limit, g.vel_xy.i_limit, g.vz.i_limit])),
+                [g.rate_rp.kp, g.rate_rp.kp, g.rate_yaw.kp],
+                ki_r,
+                [g.rate_rp.kd, g.rate_rp.kd, g.rate_yaw.kd],
+                _i_bound(
+                    ki_r, np.array([g.rate_rp.i_limit, g.rate_rp.i_limit, g.rate_yaw.i_limit])
+                ),
+            ]
         )
-        kd_r = np.array([g.rate_rp.kd, g.rate_rp.kd, g.rate_yaw.kd])
-        j = np.asarray(v.inertia_kgm2, dtype=np.float64)
-        diag = np.diag(j).copy() if np.count_nonzero(j - np.diag(np.diag(j))) == 0 else None
-        gyro = None if diag is None else diag[_CROSS_J] - diag[_CROSS_I]
-        cxy, cz = v.drag_coeff_xy_n_per_mps2, v.drag_coeff_z_n_per_mps2
+        flags = (
+            (_kern.F_CRAB if cfg.crab_compensation else 0)
+            | (_kern.F_DRAG_FF if cfg.drag_feedforward else 0)
+            | (_kern.F_FOLLOW_YAW if cfg.yaw_mode is YawMode.FOLLOW_AIR_VELOCITY else 0)
+        )
+        f64 = np.float64
         return cls(
-            dt=g.dt_s,
-            max_speed=_c(v.max_speed_mps),
-            alt_kp=_c(g.alt.kp),
-            v_down=_c(-cfg.max_descent_mps),
-            v_up=_c(cfg.max_climb_mps),
-            kp_v=kp_v,
-            ki_v=ki_v,
-            bound_v=bound_v,
-            neg_bound_v=-bound_v,
-            cxy_m=_c(cxy / m) if cxy != 0 else None,
-            cz_m=_c(cz / m) if cz != 0 else None,
-            grav=_c(v.gravity_mps2),
-            fz_lo=_c(t_lo / m),
-            fz_hi=_c(t_hi / m),
-            fz_hi_sq=_c((t_hi / m) ** 2),
-            tan_tilt=_c(math.tan(v.max_tilt_rad)),
-            mass=_c(m),
-            min_thrust=_c(v.min_thrust_n),
-            max_thrust=_c(v.max_thrust_n),
-            kp_angle=_c(g.angle_rp.kp),
-            kp_yaw=_c(g.angle_yaw.kp),
-            max_yaw_rate=_c(cfg.max_yaw_rate_radps),
-            neg_max_yaw_rate=_c(-cfg.max_yaw_rate_radps),
-            kp_r=np.array([g.rate_rp.kp, g.rate_rp.kp, g.rate_yaw.kp]),
-            ki_r=ki_r,
-            kd_r=kd_r,
-            kd_dt=kd_r / g.dt_s,
-            bound_r=bound_r,
-            neg_bound_r=-bound_r,
-            inertia_t=j.T,
-            inertia_diag=diag,
-            gyro_coef=gyro,
+            consts=c,
+            gains=gains,
+            inertia=np.ascontiguousarray(v.inertia_kgm2, dtype=f64),
+            inverse=np.ascontiguousarray(mixer.inverse, dtype=f64),
+            allocation=np.ascontiguousarray(mixer.allocation, dtype=f64),
+            room=np.ascontiguousarray(mixer._stage.room[0], dtype=f64),
+            flags=flags,
         )
 
 
@@ -390,7 +364,9 @@ class Cascade:
     _k: _StepConstants = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_k", _StepConstants.of(self.vehicle, self.gains, self.config))
+        object.__setattr__(
+            self, "_k", _StepConstants.of(self.vehicle, self.gains, self.config, self.mixer)
+        )
 
     @classmethod
     def build(
@@ -441,163 +417,89 @@ class Cascade:
 
         Notes
         -----
-        This is :meth:`_reference_step` (the equations of docs/autopilot.md, one per line)
-        written with about a third of the numpy calls, because for tens of drones the
-        per-call overhead, not the arithmetic, is the cost. Identities used (exact in
-        real arithmetic; the results agree with the reference to round-off, tested):
+        The arithmetic is :meth:`_reference_step` (the equations of docs/autopilot.md, one
+        per line), compiled per drone in :func:`autopilot._kernels.cascade_kernel`: for
+        tens of drones numpy's per-call overhead, not the arithmetic, was the cost (about
+        100 calls of ~1 µs). Identities the kernel uses (exact in real arithmetic; it agrees
+        with the reference to round-off, tested in tests/test_fast_paths.py):
 
         * the tilt error in the body frame, Rᵀ(b3 × b3*) = e_z × d with d = Rᵀ b3*, so
           with f_b = Rᵀ f* (one product): ω*_xy = k_a θ (−f_b,y, f_b,x) / |f_b,xy|,
           θ = atan2(|f_b,xy|, f_b,z), and the thrust f*·b3 = f_b,z;
-        * the commanded tilt acos(b3*_z) = atan2(|f*_xy|, f*_z);
-        * for a diagonal J (principal axes): J α = diag(J) α and
-          (ω × Jω)_i = ω_{i+1} ω_{i+2} (J_{i+2} − J_{i+1});
-        * the anti-windup freeze and the mixer's saturation stages are skipped when
-          nothing saturates (they are identities then).
+        * the commanded tilt acos(b3*_z) = atan2(|f*_xy|, f*_z) (accurate near 0, where
+          acos is flat);
+        * the mixer's saturation stages run only for a drone whose wrench is unreachable.
         """
         if abs(dt_s * self.gains.autopilot_hz - 1.0) > 1e-6:
             raise ValueError(
                 f"dt_s = {dt_s!r}: the gains were designed for {self.gains.autopilot_hz:g} Hz"
             )
-        k, cfg = self._k, self.config
-        pos, vel, rot, omega = est.pos_m, est.vel_mps, est.rot, est.rates_body_radps
+        k = self._k
+        f64 = np.float64
+        pos = np.ascontiguousarray(est.pos_m, dtype=f64)
         n = pos.shape[0]
-        mx, mn = np.maximum, np.minimum
-
-        # --- command -> desired ground velocity v_g*, air velocity v_air* = v_g* - ŵ, yaw
-        speed = mx(cmd.ground_speed_mps, 0.0)
-        mn(speed, k.max_speed, out=speed)
-        track = np.asarray(cmd.track_rad, dtype=np.float64)
-        v_cmd = np.empty((n, 3))
-        v_g = v_cmd[:, :2]
-        np.cos(track, out=v_cmd[:, 0])
-        np.sin(track, out=v_cmd[:, 1])
-        v_g *= speed[:, None]  # v_g* = s (cos ψ, sin ψ)
-        if wind_est_mps is not None and cfg.crab_compensation:
-            v_air_cmd = v_g - np.asarray(wind_est_mps, dtype=np.float64)
+        n_rot = k.inverse.shape[0]
+        if wind_est_mps is None:
+            wind = np.zeros((n, 2))
         else:
-            v_air_cmd = v_g.copy()
-        air_speed = np.hypot(v_air_cmd[:, 0], v_air_cmd[:, 1])
-        if cfg.yaw_mode is YawMode.FOLLOW_AIR_VELOCITY:
-            heading = np.arctan2(v_air_cmd[:, 1], v_air_cmd[:, 0])
-            yaw_sp = np.where(air_speed >= cfg.yaw_follow_min_speed_mps, heading, state.yaw_sp_rad)
-        else:
-            yaw_sp = state.yaw_sp_rad
-        vz_cmd = v_cmd[:, 2]
-        e_z = cmd.altitude_m - pos[:, 2]
-        e_z *= k.alt_kp
-        mn(mx(e_z, k.v_down, out=e_z), k.v_up, out=vz_cmd)
-
-        # --- velocity PI (xy and z gains differ) + drag feed-forward
-        # (in-place forms below save numpy an allocation per operation; same arithmetic)
-        e_v = v_cmd - vel
-        vel_i_cand = e_v * dt_s  # ∫e advanced by this step, clamped (anti-windup 1)
-        vel_i_cand += state.vel_integral_m
-        mn(mx(vel_i_cand, k.neg_bound_v, out=vel_i_cand), k.bound_v, out=vel_i_cand)
-        a_cmd = k.kp_v * e_v  # becomes (a*_xy limited, f_z / m)
-        a_cmd += k.ki_v * vel_i_cand
-        if cfg.drag_feedforward:
-            if k.cxy_m is not None:
-                a_cmd[:, :2] += (k.cxy_m * air_speed)[:, None] * v_air_cmd
-            if k.cz_m is not None:
-                a_cmd[:, 2] += k.cz_m * np.abs(vz_cmd) * vz_cmd
-
-        # --- limits: vertical first, then tilt and the thrust left over
-        az_g = a_cmd[:, 2] + k.grav
-        fz_per_m = mx(az_g, k.fz_lo)  # vertical specific thrust
-        mn(fz_per_m, k.fz_hi, out=fz_per_m)
-        thrust_limited = fz_per_m != az_g
-        # fz <= fz_hi, so the root's argument is >= 0
-        a_xy_max = fz_per_m * fz_per_m
-        np.subtract(k.fz_hi_sq, a_xy_max, out=a_xy_max)
-        mn(fz_per_m * k.tan_tilt, np.sqrt(a_xy_max, out=a_xy_max), out=a_xy_max)
-        a_xy_norm = np.hypot(a_cmd[:, 0], a_cmd[:, 1])
-        tilt_limited = a_xy_norm > a_xy_max
-        tilt_any = bool(tilt_limited.any())
-        saturated_v = tilt_any or bool(thrust_limited.any())
-        if tilt_any:
-            a_cmd[:, :2] *= np.where(tilt_limited, a_xy_max / mx(a_xy_norm, 1e-12), 1.0)[:, None]
-        a_cmd[:, 2] = fz_per_m
-        a_lim = a_cmd.copy()
-        a_lim[:, 2] -= k.grav
-        if saturated_v:
-            sat_v = np.empty((n, 3), dtype=bool)
-            sat_v[:, 0] = tilt_limited
-            sat_v[:, 1] = tilt_limited
-            sat_v[:, 2] = thrust_limited
-            vel_integral = _freeze(state.vel_integral_m, vel_i_cand, e_v, sat_v)
-        else:
-            vel_integral = vel_i_cand
-
-        # --- thrust vector f* (world) -> in the body frame: thrust and tilt error
-        f_des = a_cmd
-        f_des *= k.mass  # (n, 3) N, world
-        f_b = (f_des[:, None, :] @ rot)[:, 0, :]  # Rᵀ f*, as rows: f*ᵀ R
-        thrust = mx(f_b[:, 2], k.min_thrust)  # f*·b3
-        mn(thrust, k.max_thrust, out=thrust)
-        s_f = np.hypot(f_b[:, 0], f_b[:, 1])  # |f*| sin θ
-        gain = np.hypot(s_f, f_b[:, 2])  # |f*|
-        gain *= 1e-12
-        mx(s_f, gain, out=gain)
-        np.divide(np.arctan2(s_f, f_b[:, 2]), gain, out=gain)  # θ / sin θ (θ: b3 to b3*)
-        gain *= k.kp_angle
-        rate_cmd = np.empty((n, 3))
-        np.multiply(f_b[:, 1::-1], gain[:, None], out=rate_cmd[:, :2])  # (f_b,y, f_b,x) k θ/s
-        np.negative(rate_cmd[:, 0], out=rate_cmd[:, 0])
-        yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
-        e_yaw = yaw_sp - yaw  # wrapped to [-π, π) as wrap_to_pi does
-        e_yaw += np.pi
-        np.remainder(e_yaw, 2.0 * np.pi, out=e_yaw)
-        e_yaw -= np.pi
-        e_yaw *= k.kp_yaw
-        mn(mx(e_yaw, k.neg_max_yaw_rate, out=e_yaw), k.max_yaw_rate, out=rate_cmd[:, 2])
-
-        # --- rate PID with the inertia: τ = J α + ω × J ω
-        e_w = rate_cmd - omega
-        rate_i_cand = e_w * dt_s
-        rate_i_cand += state.rate_integral_rad
-        mn(mx(rate_i_cand, k.neg_bound_r, out=rate_i_cand), k.bound_r, out=rate_i_cand)
-        alpha = k.kp_r * e_w
-        alpha += k.ki_r * rate_i_cand
-        d_omega = omega - state.prev_rates_radps  # D on the measurement
-        d_omega *= k.kd_dt if dt_s == k.dt else k.kd_r / dt_s
-        alpha -= d_omega
-        wrench = np.empty((n, 4))
-        wrench[:, 0] = thrust
-        if k.inertia_diag is not None:
-            gyro = omega.take(_CROSS_I, axis=1) * omega.take(_CROSS_J, axis=1)
-            gyro *= k.gyro_coef
-            torque = alpha * k.inertia_diag + gyro
-        else:
-            torque = alpha @ k.inertia_t + _cross(omega, omega @ k.inertia_t)
-        wrench[:, 1:] = torque
-
-        # --- mixer
-        mixed = self.mixer.mix(wrench)
-        if mixed.saturated.any():
-            sat_r = np.empty((n, 3), dtype=bool)
-            sat_r[:, 0] = mixed.rp_scale < 1.0
-            sat_r[:, 1] = sat_r[:, 0]
-            sat_r[:, 2] = mixed.yaw_scale < 1.0
-            rate_integral = _freeze(state.rate_integral_rad, rate_i_cand, e_w, sat_r)
-        else:  # every scale is 1: nothing to freeze
-            rate_integral = rate_i_cand
-
-        out = CascadeOutput(
-            rotor_speed_radps=mixed.rotor_speed_radps,
-            thrust_n=thrust,
-            torque_nm=torque,
-            accel_cmd_mps2=a_lim,
-            thrust_world_n=mixed.wrench_achieved[:, :1] * rot[:, :, 2],
-            tilt_cmd_rad=np.arctan2(np.hypot(f_des[:, 0], f_des[:, 1]), f_des[:, 2]),
-            yaw_sp_rad=yaw_sp,
-            air_velocity_cmd_mps=v_air_cmd,
-            rate_cmd_radps=rate_cmd,
-            tilt_limited=tilt_limited,
-            thrust_limited=thrust_limited,
-            mixer_saturated=mixed.saturated,
+            wind = np.ascontiguousarray(wind_est_mps, dtype=f64)
+        vec3 = np.empty((6, n, 3))  # one allocation for the six (n, 3) outputs
+        vec1 = np.empty((3, n))
+        flags = np.empty((3, n), dtype=np.bool_)
+        rotor = np.empty((n, n_rot))
+        v_air = np.empty((n, 2))
+        omega = np.ascontiguousarray(est.rates_body_radps, dtype=f64)
+        rot = np.ascontiguousarray(est.rot, dtype=f64)
+        _kern.cascade_kernel(
+            pos,
+            np.ascontiguousarray(est.vel_mps, dtype=f64),
+            rot,
+            omega,
+            np.ascontiguousarray(cmd.track_rad, dtype=f64),
+            np.ascontiguousarray(cmd.ground_speed_mps, dtype=f64),
+            np.ascontiguousarray(cmd.altitude_m, dtype=f64),
+            wind,
+            np.ascontiguousarray(state.vel_integral_m, dtype=f64),
+            np.ascontiguousarray(state.rate_integral_rad, dtype=f64),
+            np.ascontiguousarray(state.prev_rates_radps, dtype=f64),
+            np.ascontiguousarray(state.yaw_sp_rad, dtype=f64),
+            k.consts,
+            k.gains,
+            k.inertia,
+            k.inverse,
+            k.allocation,
+            k.room,
+            k.flags,
+            rotor,
+            vec1[0],
+            vec3[0],
+            vec3[1],
+            vec3[2],
+            vec1[1],
+            vec1[2],
+            v_air,
+            vec3[3],
+            flags[0],
+            flags[1],
+            flags[2],
+            vec3[4],
+            vec3[5],
         )
-        return out, CascadeState(vel_integral, rate_integral, omega.copy(), yaw_sp)
+        out = CascadeOutput(
+            rotor_speed_radps=rotor,
+            thrust_n=vec1[0],
+            torque_nm=vec3[0],
+            accel_cmd_mps2=vec3[1],
+            thrust_world_n=vec3[2],
+            tilt_cmd_rad=vec1[1],
+            yaw_sp_rad=vec1[2],
+            air_velocity_cmd_mps=v_air,
+            rate_cmd_radps=vec3[3],
+            tilt_limited=flags[0],
+            thrust_limited=flags[1],
+            mixer_saturated=flags[2],
+        )
+        return out, CascadeState(vec3[4], vec3[5], omega.copy(), vec1[2])
 
     def _reference_step(
         self,

@@ -1,9 +1,11 @@
 """The speed-ups of the autopilot, wind and swarm hot paths compute what their readable
 reference forms compute.
 
-* ``Cascade.step`` (few numpy calls) against ``Cascade._reference_step`` (the equations
-  one per line), on random saturated and unsaturated states, for quads with diagonal and
-  full inertia and a hexacopter: equal to round-off (1e-12), the same saturation flags;
+* ``Cascade.step`` (the compiled per-drone kernel) against ``Cascade._reference_step``
+  (the equations one per line), on random saturated and unsaturated states, for quads
+  with diagonal and full inertia and a hexacopter: equal to round-off (1e-12), the same
+  saturation flags; a NaN command reaches the rotors as NaN (never a finite speed);
+* the kernel's mixer (``autopilot._kernels.mix_kernel``) against ``Mixer.mix``;
 * ``Mixer.mix`` (skips the saturation stages when every rotor fits, runs them on the
   unreachable rows only) against the stages applied to every row, and a batch against
   its rows mixed one by one (equal to round-off: BLAS may sum a 4-term product in another
@@ -23,6 +25,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from autopilot import _kernels
 from autopilot.cascade import (
     Cascade,
     CascadeCommand,
@@ -201,6 +204,52 @@ def test_mixer_fast_paths_equal_the_stages_on_every_row(v_name: str) -> None:
             assert one.saturated[0] == out.saturated[i]
     empty = m.mix(np.zeros((0, 4)))
     assert empty.rotor_speed_radps.shape == (0, m.n_rotors) and empty.saturated.shape == (0,)
+
+
+@pytest.mark.parametrize("v_name", ["matrice300", "hexa"])
+def test_compiled_mixer_equals_the_numpy_mixer(v_name: str) -> None:
+    v = VEHICLES[v_name]
+    m = Mixer.from_vehicle(v)
+    tau = m.max_torque_at_hover_nm(v.weight_n)
+    rng = np.random.default_rng(13)
+    rows = 300
+    w = np.column_stack(
+        [
+            v.weight_n * rng.uniform(0.3, 1.7, rows),
+            rng.uniform(-1, 1, (rows, 3)) * tau * rng.uniform(0.0, 1.5, (rows, 1)),
+        ]
+    )
+    ref = m.mix(w)
+    k = m.n_rotors
+    rotor, ach = np.empty((rows, k)), np.empty((rows, 4))
+    a, s, sat = np.empty(rows), np.empty(rows), np.empty(rows, dtype=bool)
+    room = np.ascontiguousarray(m._stage.room[0])
+    inv, alloc = np.ascontiguousarray(m.inverse), np.ascontiguousarray(m.allocation)
+    _kernels.mix_kernel(w, inv, alloc, room, m.min_speed_sq, m.max_speed_sq, rotor, ach, a, s, sat)
+    assert 50 < int(ref.saturated.sum()) < rows - 50  # both paths, many times
+    np.testing.assert_array_equal(sat, ref.saturated)
+    np.testing.assert_allclose(rotor, ref.rotor_speed_radps, rtol=1e-12)
+    np.testing.assert_allclose(ach, ref.wrench_achieved, rtol=1e-12, atol=1e-12 * v.weight_n)
+    np.testing.assert_allclose(a, ref.rp_scale, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(s, ref.yaw_scale, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("field", ["track", "speed", "altitude", "wind"])
+def test_a_nan_command_reaches_the_rotors_as_nan(field: str) -> None:
+    """The multirotor's non-finite check must see a NaN: the kernel never hides one."""
+    v = VEHICLES["matrice300"]
+    c = Cascade.build(v, design_gains(v, HZ))
+    n = 3
+    est = EstimatedState(
+        np.array([[0.0, 0.0, 30.0]] * n), np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)),
+        np.zeros((n, 3)),
+    )  # fmt: skip
+    track, speed, alt, wind = np.zeros(n), np.full(n, 5.0), np.full(n, 30.0), np.zeros((n, 2))
+    {"track": track, "speed": speed, "altitude": alt, "wind": wind[:, 0]}[field][1] = np.nan
+    out, _ = c.step(c.initial_state(est), est, CascadeCommand(track, speed, alt), wind, 1 / HZ)
+    bad = ~np.isfinite(out.rotor_speed_radps).all(axis=1)
+    np.testing.assert_array_equal(bad, [False, True, False])
+    assert np.isfinite(out.rotor_speed_radps[[0, 2]]).all()
 
 
 def test_vectorised_estimator_matches_filterpy_on_random_masks() -> None:
