@@ -166,11 +166,21 @@ def test_fast_cascade_step_equals_the_reference_in_cruise() -> None:
         _assert_same(fast_state, ref_state, "cruise state")
 
 
+def _random_wrench(
+    rng: np.random.Generator, v: VehicleParams, rows: int, t_lo: float, t_hi: float, spread
+) -> np.ndarray:
+    """(rows, 4) wrenches: thrust in [t_lo, t_hi] weights, torques up to ``spread`` times
+    the largest single-axis torque at hover (``spread``: a number or (rows, 1))."""
+    tau = Mixer.from_vehicle(v).max_torque_at_hover_nm(v.weight_n)
+    return np.column_stack(
+        [v.weight_n * rng.uniform(t_lo, t_hi, rows), rng.uniform(-1, 1, (rows, 3)) * spread * tau]
+    )
+
+
 @pytest.mark.parametrize("v_name", ["matrice300", "hexa"])
 def test_mixer_fast_paths_equal_the_stages_on_every_row(v_name: str) -> None:
     v = VEHICLES[v_name]
     m = Mixer.from_vehicle(v)
-    tau = m.max_torque_at_hover_nm(v.weight_n)
     rng = np.random.default_rng(11)
     cases = {
         "all fit": (20, 0.95, 1.05, 0.1),
@@ -178,12 +188,7 @@ def test_mixer_fast_paths_equal_the_stages_on_every_row(v_name: str) -> None:
         "one": (1, 1.5, 1.6, 3),
     }
     for name, (rows, t_lo, t_hi, spread) in cases.items():
-        w = np.column_stack(
-            [
-                v.weight_n * rng.uniform(t_lo, t_hi, rows),
-                rng.uniform(-spread, spread, (rows, 3)) * tau,
-            ]
-        )
+        w = _random_wrench(rng, v, rows, t_lo, t_hi, spread)
         out = m.mix(w)
         assert bool(out.saturated.any()) is (name != "all fit")
         # reference: the stages on every row, the exact solution where it is reachable
@@ -210,15 +215,9 @@ def test_mixer_fast_paths_equal_the_stages_on_every_row(v_name: str) -> None:
 def test_compiled_mixer_equals_the_numpy_mixer(v_name: str) -> None:
     v = VEHICLES[v_name]
     m = Mixer.from_vehicle(v)
-    tau = m.max_torque_at_hover_nm(v.weight_n)
     rng = np.random.default_rng(13)
     rows = 300
-    w = np.column_stack(
-        [
-            v.weight_n * rng.uniform(0.3, 1.7, rows),
-            rng.uniform(-1, 1, (rows, 3)) * tau * rng.uniform(0.0, 1.5, (rows, 1)),
-        ]
-    )
+    w = _random_wrench(rng, v, rows, 0.3, 1.7, rng.uniform(0.0, 1.5, (rows, 1)))
     ref = m.mix(w)
     k = m.n_rotors
     rotor, ach = np.empty((rows, k)), np.empty((rows, 4))
