@@ -181,6 +181,17 @@ _CRASH_REASONS = frozenset(
     {OutReason.GROUND_IMPACT, OutReason.OBSTACLE, OutReason.COLLISION}
     | {OutReason.NON_FINITE, OutReason.DIVERGED, OutReason.INVERTED}
 )
+#: Slack of the guard's and the fence's skip test (:func:`_stop_bound_m`): relative, and m.
+#: A (drone, hazard) pair farther than its stopping distance grown by this much provably
+#: gets an exactly zero correction from the full computation (see :func:`_stop_bound_m`).
+_SKIP_REL = 1e-9
+_SKIP_ABS_M = 1e-6
+#: Up to this many (drone, hazard) pairs the guard and the fence scan them in plain Python
+#: (~0.3 µs a pair); beyond, numpy's fixed ~15 µs of calls is the cheaper scan.
+_SCALAR_PAIRS_MAX = 64
+#: ``shapely.contains_xy`` minus its Python wrapper (argument juggling and a ``prepare``
+#: call per call, ~3 µs of the ~4 µs at three drones); the wrapper's body is this ufunc.
+_contains_xy = getattr(getattr(shapely, "lib", None), "contains_xy", shapely.contains_xy)
 
 
 def gnss_params_from_config(gc: GnssConfig) -> GnssParams:
@@ -235,11 +246,16 @@ class BoundarySegments:
     polygon: Any  #: the shapely polygon (prepared), for :meth:`contains`
     #: contiguous (ax, ay, dx, dy, 1/len²), each (s,): the hot loop's operands
     _cols: tuple[NDArray[np.float64], ...] = field(init=False, repr=False, compare=False)
+    #: the same per segment, as Python floats, for the scalar scan of a few drones
+    _rows: tuple[tuple[float, float, float, float, float], ...] = field(
+        init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         a, d = self.start_m, self.delta_m
         cols = (a[:, 0], a[:, 1], d[:, 0], d[:, 1], 1.0 / self.len2_m2)
         object.__setattr__(self, "_cols", tuple(np.ascontiguousarray(c) for c in cols))
+        object.__setattr__(self, "_rows", tuple(map(tuple, np.column_stack(cols).tolist())))
 
     @classmethod
     def from_polygon(cls, polygon: Any) -> BoundarySegments:
@@ -300,10 +316,11 @@ class BoundarySegments:
     def contains(self, xy_m: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(n,) whether each position is strictly inside Ω (in a hole or on the outline: not).
 
-        ``shapely.contains_xy`` on the prepared polygon: vectorised over the points, and a
-        fifth of the cost of a numpy crossing-number test at a few drones.
+        ``shapely.contains_xy`` on the prepared polygon (its ufunc, called directly):
+        vectorised over the points, and a fraction of a numpy crossing-number test's cost
+        at a few drones.
         """
-        return shapely.contains_xy(self.polygon, xy_m[:, 0], xy_m[:, 1])
+        return _contains_xy(self.polygon, xy_m[:, 0], xy_m[:, 1])
 
     def outside_m(self, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n,) distance outside Ω, m (0 for a position inside)."""
@@ -403,6 +420,121 @@ def _heading_velocity(
     return v
 
 
+def _stop_bound_m(
+    fast_mps: NDArray[np.float64], brake_mps2: NDArray[np.float64], reaction_s: float
+) -> NDArray[np.float64]:
+    """(n,) a conservative stopping distance f t_r + f² / (2 a) from speed ``fast_mps``, m.
+
+    The skip test of the guard and the fence: a hazard whose gap (distance left to its
+    margin) exceeds this bound, with ``fast_mps`` ≥ both |commanded| and |current| speed,
+    gets no correction. Why exactly none: the allowed approach speed
+    :func:`braking_speed_mps` is the inverse of f ↦ f t_r + f² / (2 a), so at a gap
+    beyond the stopping distance it exceeds f, and neither the brake-first rule
+    (u ≤ |v_now| < v_allow) nor the cap (û · v_cmd ≤ |v_cmd| < v_allow) can bind. The
+    slack (relative :data:`_SKIP_REL`, absolute :data:`_SKIP_ABS_M`) makes that hold in
+    floating point too: it puts v_allow above f by ≳ 1e-9 f, orders of magnitude above
+    the few-ulp round-off of the dot products and of the square root, so the full
+    computation's ``max(excess, 0)`` is an exact 0 for every skipped pair (tested near
+    the bound in tests/test_plant_fastpaths.py).
+    """
+    reach = fast_mps * reaction_s + fast_mps * fast_mps / (2.0 * brake_mps2)
+    reach *= 1.0 + _SKIP_REL
+    reach += _SKIP_ABS_M
+    return reach
+
+
+def _cap_pairs(
+    drone: list[int],
+    ux: list[float],
+    uy: list[float],
+    v_allow: list[float],
+    vel_cmd: list[list[float]],
+    vel_now: list[list[float]] | None,
+) -> dict[int, tuple[float, float]] | None:
+    """:func:`_cap_xy` on a sparse list of (drone, hazard) pairs, in plain Python floats.
+
+    The guard and the fence skip the pairs their bound (:func:`_stop_bound_m`) proves
+    inert; at three drones a handful of pairs remain, and scalar arithmetic on them costs
+    a fraction of the two dozen numpy calls of the dense form. Every operation is the
+    dense form's, in its order, on IEEE doubles, so the values are bit-identical.
+
+    Parameters
+    ----------
+    drone
+        (p,) drone index of each pair, non-decreasing (``np.nonzero`` order).
+    ux, uy
+        (p,) unit vector from the drone toward the hazard.
+    v_allow
+        (p,) largest approach speed allowed, m/s.
+    vel_cmd, vel_now
+        (n, ≥ 2) commanded and current velocities, m/s, as nested lists (``vel_now``
+        None: the cap uses the command alone).
+
+    Returns
+    -------
+    dict or None
+        Drone → its capped (v_x, v_y), for the drones whose command changed; None when a
+        drone needs two or more corrections (or a value is NaN). The dense form sums
+        the corrections with ``np.einsum``, whose summation order (SIMD lanes, possibly
+        fused multiply-adds) depends on the platform: one nonzero term is exact in any
+        order, two or more are left to the dense form so the result stays identical.
+    """
+    corr: dict[int, tuple[float, float]] = {}
+    for i, ex, ey, va in zip(drone, ux, uy, v_allow, strict=True):
+        if vel_now is not None:  # brake first (see cap_approach)
+            nx, ny = vel_now[i][0], vel_now[i][1]
+            u = ex * nx + ey * ny
+            if u > va:
+                va = 2.0 * va - u
+        vx, vy = vel_cmd[i][0], vel_cmd[i][1]
+        excess = max(ex * vx + ey * vy - va, 0.0)
+        if excess > 0.0:
+            if i in corr:
+                return None
+            # + 0.0: the dense sum starts from +0.0, so a -0.0 product comes out +0.0 there
+            corr[i] = (excess * ex + 0.0, excess * ey + 0.0)
+        elif excess != 0.0:
+            return None  # NaN: the dense form decides what it means
+    return {i: (vel_cmd[i][0] - cx, vel_cmd[i][1] - cy) for i, (cx, cy) in corr.items()}
+
+
+def _capped_track_speed(
+    capped: dict[int, tuple[float, float]],
+    track: NDArray[np.float64],
+    speed: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`_track_speed` for the drones in ``capped`` (drone → capped (v_x, v_y), m/s).
+
+    Returns new (n,) track (rad) and speed (m/s) arrays and (n,) which drones changed.
+    Per capped drone, numpy's hypot and arctan2 on scalars: the same loops as on arrays
+    (not :mod:`math`'s, which round differently), minus the whole-fleet temporaries.
+    """
+    new_track, new_speed = track.copy(), speed.copy()
+    hit = np.zeros(track.shape[0], dtype=bool)
+    for i, (vx, vy) in capped.items():
+        s = np.hypot(vx, vy)
+        new_speed[i] = s
+        if s > 1e-6:  # below 1 µm/s the direction is noise: keep the commanded track
+            new_track[i] = np.arctan2(vy, vx)
+        hit[i] = True
+    return new_track, new_speed, hit
+
+
+def _track_speed(
+    v: NDArray[np.float64],
+    hit: NDArray[np.bool_],
+    track: NDArray[np.float64],
+    speed: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(n,) track (rad) and speed (m/s) of the velocities ``v`` (n, 2) where ``hit``.
+
+    A velocity below 1 µm/s keeps the commanded track (its direction is noise).
+    """
+    new_speed = np.hypot(v[:, 0], v[:, 1])
+    new_track = np.where(new_speed > 1e-6, np.arctan2(v[:, 1], v[:, 0]), track)
+    return np.where(hit, new_track, track), np.where(hit, new_speed, speed)
+
+
 def geofence_velocity(
     xy_m: NDArray[np.float64],
     vel_mps: NDArray[np.float64],
@@ -451,25 +583,163 @@ def geofence_velocity(
     -------
     vel, hit
         (n, 2) velocities to fly, m/s; (n,) which drones' commands were changed.
+
+    Notes
+    -----
+    Fast path, bit-identical to the full computation (:func:`_geofence_dense`): the
+    (drone, segment) pairs beyond the drone's stopping distance are skipped
+    (:func:`_fence_pairs`, :func:`_stop_bound_m`) and the rest capped in Python floats
+    (:func:`_cap_pairs`); a drone outside Ω or held by two walls at once (a corner) takes
+    the full computation.
     """
-    wx, wy, t, dist = segments._components(xy_m)
     inside = segments.contains(xy_m)
     a = np.asarray(brake_mps2, dtype=np.float64)
     if a.shape != inside.shape:  # broadcast_to costs ~10 µs a call even when it is a no-op
         a = np.broadcast_to(a, inside.shape)
-    # Fast path: every drone is inside and farther from every wall than it needs to stop
-    # from its commanded or current speed (exactly the case where no cap can bind).
-    fast = np.hypot(vel_mps[:, 0], vel_mps[:, 1])
-    if vel_now_mps is not None:
-        fast = np.maximum(fast, np.hypot(vel_now_mps[:, 0], vel_now_mps[:, 1]))
-    reach = fast * reaction_s + fast * fast / (2.0 * a)
-    all_in = bool(inside.all())
-    if all_in and bool((dist.min(axis=1) - margin_m > reach).all()):
+    if not inside.all():  # an overshoot or a nav error (rare): the full computation
+        return _geofence_dense(
+            xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
+        )
+    vel_l = vel_mps.tolist()
+    now_l = None if vel_now_mps is None else vel_now_mps.tolist()
+    drone, wx, wy, dist = _fence_pairs(
+        segments, xy_m, vel_mps, vel_now_mps, vel_l, now_l, a, margin_m, reaction_s
+    )
+    if not drone:
         return vel_mps, np.zeros(inside.shape, dtype=bool)
+    # The few pairs left, in Python floats: the full computation's operations and order.
+    a_l = a.tolist()
+    tr2 = reaction_s * reaction_s
+    pull_floor = -return_max_mps * return_s
+    ux, uy, v_allow = [], [], []
+    for i, ex, ey, d in zip(drone, wx, wy, dist, strict=True):
+        inv = 1.0 / max(d, 1e-9)
+        ux.append(ex * inv)  # toward the wall (outward)
+        uy.append(ey * inv)
+        g = d - margin_m
+        ai = a_l[i]
+        va = ai * (math.sqrt(tr2 + 2.0 * max(g, 0.0) / ai) - reaction_s)  # braking_speed_mps
+        va += min(max(g, pull_floor), 0.0) / return_s  # the pull-back inside the margin
+        v_allow.append(va)
+    capped = _cap_pairs(drone, ux, uy, v_allow, vel_l, now_l)
+    if capped is None:  # two walls capping one drone (a corner): the full computation
+        return _geofence_dense(
+            xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
+        )
+    hit = np.zeros(inside.shape, dtype=bool)
+    if not capped:
+        return vel_mps, hit
+    out = vel_mps.copy()
+    for i, vxy in capped.items():
+        out[i] = vxy
+        hit[i] = True
+    return out, hit
+
+
+def _fence_pairs(
+    segments: BoundarySegments,
+    xy_m: NDArray[np.float64],
+    vel_mps: NDArray[np.float64],
+    vel_now_mps: NDArray[np.float64] | None,
+    vel_l: list[list[float]],
+    now_l: list[list[float]] | None,
+    a: NDArray[np.float64],
+    margin_m: float,
+    reaction_s: float,
+) -> tuple[list[int], list[float], list[float], list[float]]:
+    """The (drone, segment) pairs :func:`geofence_velocity` must evaluate, as lists.
+
+    A pair is skipped when the full computation provably leaves it alone: its distance
+    beyond the margin exceeds the stopping distance from the faster of the commanded
+    and the current speed (:func:`_stop_bound_m`), or its nearest point is the segment's
+    start vertex (t ≤ 0: held by the previous segment, an infinite gap there). Keeping
+    an inert pair would be harmless (it only costs time). ``fmax``/``max``: a NaN current
+    velocity leaves the bound to the command, as it leaves the cap (the brake-first test
+    is False for NaN). Every drone is inside Ω (the caller sends the others to the full
+    computation).
+
+    Parameters
+    ----------
+    segments
+        Ω's boundary.
+    xy_m, vel_mps, vel_now_mps
+        (n, 2) positions, m; commanded and current velocities, m/s (current: may be None).
+    vel_l, now_l
+        The velocities as nested lists (``tolist``), shared with the caller.
+    a
+        (n,) braking budgets, m/s².
+    margin_m, reaction_s
+        The fence's margin, m, and reaction time, s.
+
+    Returns
+    -------
+    drone, wx, wy, dist
+        (p,) drone index (non-decreasing) and the pair's
+        :meth:`BoundarySegments._components` values, bit-identical to them: the vector
+        to the nearest point, m, and its length, m.
+    """
+    n, s = xy_m.shape[0], segments.len2_m2.size
+    if n * s > _SCALAR_PAIRS_MAX:  # many pairs: numpy's fixed cost is the smaller one
+        fast = np.hypot(vel_mps[:, 0], vel_mps[:, 1])
+        if vel_now_mps is not None:
+            np.fmax(fast, np.hypot(vel_now_mps[:, 0], vel_now_mps[:, 1]), out=fast)
+        bound = _stop_bound_m(fast, a, reaction_s)
+        wx, wy, t, dist = segments._components(xy_m)
+        near = dist - margin_m <= bound[:, None]
+        near &= t > 0.0
+        ii, jj = np.nonzero(near)
+        return ii.tolist(), wx[ii, jj].tolist(), wy[ii, jj].tolist(), dist[ii, jj].tolist()
+    # A few pairs: _components' operations in its order, on Python floats.
+    drone: list[int] = []
+    wxs: list[float] = []
+    wys: list[float] = []
+    for i, ((x, y), (vx, vy), a_i) in enumerate(zip(xy_m.tolist(), vel_l, a.tolist(), strict=True)):
+        f = math.sqrt(vx * vx + vy * vy)
+        if now_l is not None:
+            nx, ny = now_l[i]
+            f = max(f, math.sqrt(nx * nx + ny * ny))
+        b = _stop_bound_m(f, a_i, reaction_s)
+        for ax, ay, dx, dy, inv in segments._rows:
+            rx = x - ax
+            ry = y - ay
+            t = (rx * dx + ry * dy) * inv
+            if t <= 0.0:
+                continue  # the start vertex (NaN goes on, as in the full computation)
+            t = min(t, 1.0)
+            wx = t * dx - rx
+            wy = t * dy - ry
+            # sqrt within a few ulp of hypot: the skip test's slack covers that
+            if math.sqrt(wx * wx + wy * wy) - margin_m <= b:
+                drone.append(i)
+                wxs.append(wx)
+                wys.append(wy)
+    # the kept pairs' distances by numpy's hypot, which math's does not round like
+    return drone, wxs, wys, np.hypot(wxs, wys).tolist() if drone else []
+
+
+def _geofence_dense(
+    xy_m: NDArray[np.float64],
+    vel_mps: NDArray[np.float64],
+    segments: BoundarySegments,
+    margin_m: float,
+    a: NDArray[np.float64],
+    reaction_s: float,
+    return_s: float,
+    return_max_mps: float,
+    vel_now_mps: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`geofence_velocity`'s full computation, vectorised over every (drone, segment).
+
+    Same arguments (``a``: (n,) braking budgets, m/s²) and result. The reference the
+    sparse path equals, and its fallback for drones outside Ω and for drones capped by
+    two walls at once.
+    """
+    wx, wy, t, dist = segments._components(xy_m)
+    inside = segments.contains(xy_m)
     inv = 1.0 / np.maximum(dist, 1e-9)
     ux, uy = wx * inv, wy * inv  # (n, s): inside -> toward the wall (outward)
     gap = dist - margin_m
-    if not all_in:
+    if not inside.all():
         out = ~inside
         near = np.argmin(dist[out], axis=1)
         ux[out], uy[out] = -ux[out], -uy[out]  # outside: away from the wall is further out
@@ -614,6 +884,13 @@ class PhysicsPlant:
             [GUARD_BRAKE_FRACTION * G_MPS2 * math.tan(af.max_tilt_rad) for af in airframes]
         )
         self._guard_hits = np.zeros(n, dtype=np.int64)  # autopilot steps the guard acted
+        # the same operands as Python floats, for the scalar scan of a few (drone, disc) pairs
+        self._guard_rows = (
+            self._obs_cx.tolist(),
+            self._obs_cy.tolist(),
+            self._guard_r.tolist(),
+            self._guard_a.tolist(),
+        )
         self._guard_armed = False
         # Geofence on Ω's outline and holes (margin set below, once the GNSS σ is known).
         self.geofence = bool(geofence)
@@ -693,6 +970,11 @@ class PhysicsPlant:
         self.fence_margin_m = GEOFENCE_MARGIN_M + 3.0 * self.nav_sigma_m
         self._gnss = GnssReceiver(self.gnss_params, n, rng_for(seed, Stream.GNSS))
         self._baro_rng = rng_for(seed, Stream.GNSS, 1)
+        # Baro noise drawn a second of autopilot steps at a time: the Generator fills a
+        # (rows, n) block in the order of successive (n,) draws, so the values are the
+        # same as one draw per step, for one numpy call in 48.
+        self._baro_block = np.empty((0, n))
+        self._baro_row = 0
         rate = self.gnss_params.rate_hz
         self._gnss_every_ap = rate is None  # 'perfect': a fix at every autopilot step
         period = self._dt_ap if rate is None else 1.0 / rate
@@ -701,6 +983,7 @@ class PhysicsPlant:
         self._nav_err_vel = np.zeros((n, 3))
         self._has_fix = np.zeros(n, dtype=bool)
         self._fresh_fix = np.zeros(n, dtype=bool)  # a fix since the last autopilot step
+        self._any_fresh = False  # = self._fresh_fix.any(), kept without a numpy reduction
         self._fix_epoch_s = np.zeros(n)  # epoch (truth time) of each drone's last fix
         self._fix_t_s = np.zeros(n)  # when that fix reached the navigation filter
         #: telemetry whose fix is older than this reports 'no fix' (reporting False)
@@ -898,6 +1181,7 @@ class PhysicsPlant:
         self._nav_err_vel[new] = fix.vel_mps[new] - vel_e[new]
         self._has_fix |= new
         self._fresh_fix |= new
+        self._any_fresh = True
         self._fix_epoch_s[new] = epoch
         self._fix_t_s[new] = t
 
@@ -917,6 +1201,16 @@ class PhysicsPlant:
         pos[:, 2] = self._pos[:, 2]
         return pos, self._vel + self._nav_err_vel
 
+    def _baro_noise(self) -> NDArray[np.float64]:
+        """(n,) this autopilot step's baro altitude noise, m (see ``_baro_block``)."""
+        if self._baro_row == self._baro_block.shape[0]:
+            draw = self._baro_rng.standard_normal((self.autopilot_hz, self._n))
+            self._baro_block = BARO_SIGMA_M * draw
+            self._baro_row = 0
+        row = self._baro_block[self._baro_row]
+        self._baro_row += 1
+        return row
+
     def _autopilot(self, k: int) -> None:
         """One autopilot period: take delivered commands, navigate, estimate wind, run the cascades."""
         self._read(k)
@@ -929,10 +1223,10 @@ class PhysicsPlant:
                     self._deliveries[i].append(k)
         # Onboard navigation: the last fix propagated by the IMU (lag-free), baro z.
         nav_pos, nav_vel = self._nav_horizontal(k)
-        nav_pos[:, 2] += BARO_SIGMA_M * self._baro_rng.standard_normal(self._n)
+        nav_pos[:, 2] += self._baro_noise()
         self._nav_pos, self._nav_vel = nav_pos, nav_vel
         # Wind estimate on each new fix: z = v_ground,nav - v_air (drag balance).
-        if self._fresh_fix.any():
+        if self._any_fresh:
             accel = (vel - self._prev_vel) / self._dt_ap
             v_air = np.zeros((self._n, 2))
             ok = np.zeros(self._n, dtype=bool)
@@ -947,6 +1241,7 @@ class PhysicsPlant:
             valid = ok & self._fresh_fix & self._swarm.alive
             self._estimator.update(nav_vel[:, :2], v_air, valid)
             self._fresh_fix[:] = False
+            self._any_fresh = False
         self._prev_vel = vel
         wind_est = self._estimator.estimate_mps
         track, speed = self._cmd_track, self._cmd_speed
@@ -995,29 +1290,123 @@ class PhysicsPlant:
         the drone already closes faster than allowed: then :func:`cap_approach` brakes
         first. Returns the (track, speed) to fly; counts the steps it changed a command.
         """
+        vel_now = self._vel[:, :2]
+        drone, rx, ry, dist, gap = self._guard_pairs(pos, speed)
+        if not drone:
+            return track, speed
+        v = _heading_velocity(track, speed)  # (n, 2)
+        # The few pairs left, in Python floats: the full computation's operations and order.
+        a_l = self._guard_rows[3]
+        tr2 = GUARD_REACTION_S * GUARD_REACTION_S
+        ux, uy, v_allow = [], [], []
+        for i, x, y, d, g in zip(drone, rx, ry, dist, gap, strict=True):
+            inv = -1.0 / max(d, 1e-9)  # toward = drone -> disc centre
+            ux.append(x * inv)
+            uy.append(y * inv)
+            ai = a_l[i]
+            v_allow.append(ai * (math.sqrt(tr2 + 2.0 * max(g, 0.0) / ai) - GUARD_REACTION_S))
+        # The range sensor sees the closing speed too: brake first when already too fast.
+        capped = _cap_pairs(drone, ux, uy, v_allow, v.tolist(), vel_now.tolist())
+        if capped is None:  # two discs capping one drone, or a NaN: the full computation
+            return self._guard_dense(pos, v, track, speed)
+        if not capped:
+            return track, speed
+        new_track, new_speed, hit = _capped_track_speed(capped, track, speed)
+        self._guard_hits += hit
+        return new_track, new_speed
+
+    def _guard_pairs(
+        self, pos: NDArray[np.float64], speed: NDArray[np.float64]
+    ) -> tuple[list[int], list[float], list[float], list[float], list[float]]:
+        """The (drone, disc) pairs the guard must evaluate, as lists.
+
+        A pair is skipped when its gap exceeds the stopping distance from the faster of
+        the commanded and the current speed (:func:`_stop_bound_m`: its cap is provably
+        an exact 0). ``abs``: a negative commanded speed flies backwards at |speed|;
+        ``fmax``/``max``: a NaN current velocity leaves the bound to the command, as it
+        leaves the cap (the brake-first test is False for NaN).
+
+        Parameters
+        ----------
+        pos
+            (n, 3) true positions, m.
+        speed
+            (n,) commanded speeds, m/s.
+
+        Returns
+        -------
+        drone, rx, ry, dist, gap
+            (p,) drone index (non-decreasing); disc centre → drone, m; its length, m;
+            the length minus the guard radius, m (the full computation's values).
+        """
+        vel_now = self._vel
+        if self._n * self._obs_r.size > _SCALAR_PAIRS_MAX:
+            rx = pos[:, 0:1] - self._obs_cx  # (n, m) disc centre -> drone, x and y
+            ry = pos[:, 1:2] - self._obs_cy
+            dist = rx * rx
+            dist += ry * ry
+            np.sqrt(dist, out=dist)
+            gap = dist - self._guard_r  # (n, m)
+            fast = np.fmax(np.abs(speed), np.hypot(vel_now[:, 0], vel_now[:, 1]))
+            near = gap <= _stop_bound_m(fast, self._guard_a, GUARD_REACTION_S)[:, None]
+            ii, jj = np.nonzero(near)
+            return (
+                ii.tolist(),
+                rx[ii, jj].tolist(),
+                ry[ii, jj].tolist(),
+                dist[ii, jj].tolist(),
+                gap[ii, jj].tolist(),
+            )
+        # A few pairs: the same operations in the same order, on Python floats.
+        cx, cy, guard_r, guard_a = self._guard_rows
+        drone: list[int] = []
+        rxs: list[float] = []
+        rys: list[float] = []
+        dists: list[float] = []
+        gaps: list[float] = []
+        for i, (p, v, s, r_i, a_i) in enumerate(
+            zip(pos.tolist(), vel_now.tolist(), speed.tolist(), guard_r, guard_a, strict=True)
+        ):
+            f = max(abs(s), math.sqrt(v[0] * v[0] + v[1] * v[1]))
+            bound = _stop_bound_m(f, a_i, GUARD_REACTION_S)
+            for x0, y0, r in zip(cx, cy, r_i, strict=True):
+                rx = p[0] - x0
+                ry = p[1] - y0
+                d = math.sqrt(rx * rx + ry * ry)
+                if d - r <= bound:
+                    drone.append(i)
+                    rxs.append(rx)
+                    rys.append(ry)
+                    dists.append(d)
+                    gaps.append(d - r)
+        return drone, rxs, rys, dists, gaps
+
+    def _guard_dense(
+        self,
+        pos: NDArray[np.float64],
+        v: NDArray[np.float64],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`_guard`'s full computation, vectorised over every (drone, disc) pair.
+
+        ``pos``: (n, 3) true positions, m; ``v``: (n, 2) commanded velocities, m/s;
+        ``track``, ``speed``: (n,) the command. The reference the sparse path equals,
+        and its fallback.
+        """
         rx = pos[:, 0:1] - self._obs_cx  # (n, m) disc centre -> drone, x and y
         ry = pos[:, 1:2] - self._obs_cy
         dist = rx * rx
         dist += ry * ry
         np.sqrt(dist, out=dist)
         gap = dist - self._guard_r  # (n, m)
-        # Fast path: every disc is farther than the full-speed stopping distance.
-        vel_now = self._vel[:, :2]
-        fast = np.maximum(speed, np.hypot(vel_now[:, 0], vel_now[:, 1]))
-        reach = fast * GUARD_REACTION_S + fast * fast / (2.0 * self._guard_a)
-        if (gap > reach[:, None]).all():
-            return track, speed
         v_allow = braking_speed_mps(gap, self._guard_a[:, None], GUARD_REACTION_S)
         inv = -1.0 / np.maximum(dist, 1e-9)  # toward = drone -> disc centre
-        v = _heading_velocity(track, speed)  # (n, 2)
-        # The range sensor sees the closing speed too: brake first when already too fast.
-        v, hit = _cap_xy(v, rx * inv, ry * inv, v_allow, vel_now)
+        v, hit = _cap_xy(v, rx * inv, ry * inv, v_allow, self._vel[:, :2])
         if not hit.any():
             return track, speed
         self._guard_hits += hit
-        new_speed = np.hypot(v[:, 0], v[:, 1])
-        new_track = np.where(new_speed > 1e-6, np.arctan2(v[:, 1], v[:, 0]), track)
-        return np.where(hit, new_track, track), np.where(hit, new_speed, speed)
+        return _track_speed(v, hit, track, speed)
 
     def _fence(
         self,
@@ -1052,9 +1441,7 @@ class PhysicsPlant:
         if not hit.any():
             return track, speed
         self._fence_hits += hit
-        new_speed = np.hypot(v[:, 0], v[:, 1])
-        new_track = np.where(new_speed > 1e-6, np.arctan2(v[:, 1], v[:, 0]), track)
-        return np.where(hit, new_track, track), np.where(hit, new_speed, speed)
+        return _track_speed(v, hit, track, speed)
 
     def _arm_fence(self, dt_s: float, v_mps: NDArray[np.float64]) -> None:
         """Arm the fence (and the 48 Hz excursion log) only if a drone can reach its margin.

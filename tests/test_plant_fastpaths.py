@@ -1,0 +1,329 @@
+"""The physics plant's fast paths give bit-identical results to the full computations.
+
+The obstacle guard and the geofence skip every (drone, hazard) pair farther than a
+conservative stopping distance (``_stop_bound_m``) and evaluate the rest in Python floats
+(``_cap_pairs``); two corrections on one drone, a drone outside Ω or a NaN go to the
+full, vectorised computation. These tests put drones right at the bound (on both sides)
+and compare with the full computation bit for bit, on both scans (Python for a few
+pairs, numpy for many), and check the fallbacks and the batched baro noise. Real
+PyBullet for the plant (one small plant for the module, never stepped).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Polygon
+
+from chaoswarm.rng import Stream, rng_for
+from chaoswarm.scenario import scenario_from_dict
+from chaoswarm.setup import prepare
+
+pytestmark = pytest.mark.physics
+
+sp = pytest.importorskip("sim3d.plant")
+
+REACTION_S = sp.GUARD_REACTION_S
+#: two discs whose guard zones a drone at DOUBLE_XY approaches at once when it flies north
+DISCS = [((175.0, 220.0), 10.0), ((205.0, 220.0), 10.0), ((400.0, 100.0), 20.0)]
+DOUBLE_XY = (190.0, 200.0)
+
+
+def _reach_m(f: float, a: float) -> float:
+    """The exact stopping distance f t_r + f² / (2 a), m (what the bound grows)."""
+    return f * REACTION_S + f * f / (2.0 * a)
+
+
+@pytest.fixture(scope="module")
+def plant():  # type: ignore[no-untyped-def]
+    raw = {
+        "name": "fastpaths",
+        "seed": 4,
+        "territory": {
+            "outer": [[0.0, 0.0], [530.0, 0.0], [530.0, 400.0], [0.0, 400.0]],
+            "cell_size_m": 10.0,
+            "obstacles": [{"center_m": list(c), "radius_m": r} for c, r in DISCS],
+        },
+        "mission": {"duration_s": 1.0, "plant": "physics", "mode": "adaptive"},
+        "fleet": [
+            {
+                "model": "matrice300",
+                "count": 3,
+                "cruise_speed_mps": 12.0,
+                "scan_width_m": 40.0,
+                "battery_wh": 593.0,
+            }
+        ],
+        "physics": {"physics_hz": 240, "autopilot_hz": 48, "altitude_m": 30.0},
+        "gnss": {"preset": "consumer"},
+    }
+    p = sp.PhysicsPlant.from_setup(prepare(scenario_from_dict(raw)))
+    yield p
+    p.close()
+
+
+def _unit(angle: float) -> np.ndarray:
+    return np.array([math.cos(angle), math.sin(angle)])
+
+
+# --- the bound ------------------------------------------------------------------------------
+@settings(max_examples=200, deadline=None)
+@given(
+    f=st.floats(0.0, 40.0),
+    a=st.floats(0.5, 10.0),
+    reaction_s=st.sampled_from([0.0, 0.3, REACTION_S, 1.5]),
+    cmd_frac=st.floats(0.0, 1.0),
+    side=st.floats(-0.3, 0.3),
+)
+def test_a_pair_beyond_the_bound_gets_an_exact_zero_and_inside_the_reach_a_cap(
+    f: float, a: float, reaction_s: float, cmd_frac: float, side: float
+) -> None:
+    """Just beyond ``_stop_bound_m`` the full cap changes nothing, bit for bit.
+
+    Worst case: the current velocity points straight at the hazard at the bound's speed
+    (brake-first rule at its limit), the command at it within ±0.3 rad. And the bound is
+    not vacuous: a gap a millionth inside the exact stopping distance is capped.
+    """
+    toward = np.array([[[1.0, 0.0]]])  # (1, 1, 2): the hazard is due east
+    v_now = np.array([[f, 0.0]])
+    v_cmd = (cmd_frac * f * _unit(side))[None]
+    bound = float(sp._stop_bound_m(np.array([f]), np.array([a]), reaction_s)[0])
+    for gap in (np.nextafter(bound, np.inf), bound * (1.0 + 1e-12) + 1e-12):
+        v_allow = sp.braking_speed_mps(np.array([[gap]]), a, reaction_s)
+        out, hit = sp.cap_approach(v_cmd, toward, v_allow, v_now)
+        assert not hit[0]
+        assert np.array_equal(out, v_cmd)
+    if f > 1e-3:  # at rest nothing approaches
+        inside = (f * reaction_s + f * f / (2.0 * a)) * (1.0 - 1e-6)
+        v_allow = sp.braking_speed_mps(np.array([[inside]]), a, reaction_s)
+        assert sp.cap_approach(v_now, toward, v_allow, v_now)[1][0]
+
+
+def test_the_scalar_bound_equals_the_vectorised_one() -> None:
+    f = np.array([0.0, 3.0, 12.0, 17.5])
+    a = np.array([3.4, 3.4, 1.0, 7.0])
+    vec = sp._stop_bound_m(f, a, REACTION_S)
+    assert [sp._stop_bound_m(x, y, REACTION_S) for x, y in zip(f, a, strict=True)] == list(vec)
+    assert np.all(vec > f * REACTION_S + f * f / (2.0 * a))
+
+
+# --- the sparse cap ------------------------------------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_cap_pairs_equals_the_dense_cap_with_at_most_one_correction_per_drone(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n, m = 4, 5
+    ang = rng.uniform(-math.pi, math.pi, (n, m))
+    ux, uy = np.cos(ang), np.sin(ang)
+    v_cmd = rng.normal(0.0, 8.0, (n, 2))
+    v_now = rng.normal(0.0, 8.0, (n, 2))
+    # one binding hazard per drone at most; the others allow more than any speed here
+    v_allow = np.full((n, m), 1e3)
+    for i in range(n):
+        if rng.random() < 0.8:
+            v_allow[i, rng.integers(m)] = rng.uniform(-2.0, 6.0)
+    dense, hit = sp._cap_xy(v_cmd, ux, uy, v_allow, v_now)
+    ii, jj = np.nonzero(v_allow < 1e3)
+    capped = sp._cap_pairs(
+        ii.tolist(),
+        ux[ii, jj].tolist(),
+        uy[ii, jj].tolist(),
+        v_allow[ii, jj].tolist(),
+        v_cmd.tolist(),
+        v_now.tolist(),
+    )
+    assert capped is not None
+    assert sorted(capped) == np.flatnonzero(hit).tolist()
+    for i, vxy in capped.items():
+        assert vxy == tuple(dense[i])
+
+
+def test_cap_pairs_leaves_two_corrections_and_nan_to_the_dense_form() -> None:
+    v = [[0.0, 10.0]]
+    two = sp._cap_pairs([0, 0], [0.6, -0.6], [0.8, 0.8], [1.0, 1.0], v, None)
+    assert two is None
+    assert sp._cap_pairs([0], [math.nan], [0.8], [1.0], v, None) is None
+    assert sp._cap_pairs([0], [0.0], [1.0], [20.0], v, None) == {}
+
+
+# --- the obstacle guard ----------------------------------------------------------------------
+def _guard_case(plant, rng: np.random.Generator, spread: float):  # type: ignore[no-untyped-def]
+    """Three drones each at the bound (±spread, relative) of a random disc, flying at it."""
+    n = plant.n_drones
+    pos = np.zeros((n, 3))
+    pos[:, 2] = 30.0
+    vel = np.zeros((n, 3))
+    track, speed = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        j = int(rng.integers(len(DISCS)))
+        (cx, cy), _r = DISCS[j]
+        f_cmd, f_now = rng.uniform(0.0, 14.0, 2)
+        f = max(f_cmd, f_now)
+        gap = _reach_m(f, float(plant._guard_a[i])) * (1.0 + rng.uniform(-spread, spread))
+        bearing = rng.uniform(-math.pi, math.pi)  # disc centre -> drone
+        d = plant._guard_r[i, j] + gap
+        pos[i, :2] = (cx + d * math.cos(bearing), cy + d * math.sin(bearing))
+        at_disc = bearing + math.pi
+        track[i] = at_disc + rng.uniform(-0.4, 0.4)
+        speed[i] = f_cmd
+        vel[i, :2] = f_now * _unit(at_disc + rng.uniform(-0.4, 0.4))
+    return pos, vel, track, speed
+
+
+@pytest.mark.parametrize("scan", ["python", "numpy"])
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(seed=st.integers(0, 2**32 - 1), spread=st.sampled_from([1e-12, 1e-9, 1e-6, 1e-2, 0.5]))
+def test_guard_fast_path_equals_the_full_computation_at_the_bound(
+    plant, monkeypatch, scan: str, seed: int, spread: float
+) -> None:  # type: ignore[no-untyped-def]
+    if scan == "numpy":
+        monkeypatch.setattr(sp, "_SCALAR_PAIRS_MAX", 0)
+    pos, vel, track, speed = _guard_case(plant, np.random.default_rng(seed), spread)
+    plant._vel = vel
+    hits0 = plant._guard_hits.copy()
+    got = plant._guard(pos, track, speed)
+    fast_hits = plant._guard_hits - hits0
+    ref = plant._guard_dense(pos, sp._heading_velocity(track, speed), track, speed)
+    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+    assert np.array_equal(fast_hits, plant._guard_hits - hits0 - fast_hits)
+
+
+def test_guard_two_discs_at_once_goes_to_the_full_computation(plant, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    calls = []
+    dense = sp.PhysicsPlant._guard_dense
+
+    def spy(self, *args):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return dense(self, *args)
+
+    monkeypatch.setattr(sp.PhysicsPlant, "_guard_dense", spy)
+    n = plant.n_drones
+    pos = np.tile([DOUBLE_XY[0], DOUBLE_XY[1], 30.0], (n, 1))
+    pos[1:, 0] += [200.0, 300.0]  # the others far from every disc
+    plant._vel = np.zeros((n, 3))
+    track, speed = np.full(n, math.pi / 2), np.full(n, 12.0)  # north, between the discs
+    new_track, new_speed = plant._guard(pos, track, speed)
+    assert calls == [1]
+    assert new_speed[0] < 12.0 and new_speed[1] == 12.0  # capped by both discs
+    ref = dense(plant, pos, sp._heading_velocity(track, speed), track, speed)
+    assert np.array_equal(new_track, ref[0]) and np.array_equal(new_speed, ref[1])
+
+
+# --- the geofence ----------------------------------------------------------------------------
+U_SHAPE = Polygon(
+    [(0, 0), (300, 0), (300, 200), (200, 200), (200, 80), (100, 80), (100, 200), (0, 200)],
+    holes=[[(30, 30), (60, 30), (60, 50), (30, 50)]],
+)
+MARGIN_M = 2.0 + 3.0 * 1.2
+
+
+def _fence_case(segs, rng: np.random.Generator, n: int, spread: float, outside: bool):  # type: ignore[no-untyped-def]
+    """n positions at the bound (±spread) of a random segment, flying at it."""
+    a = rng.uniform(2.0, 5.0, n)
+    xy, vel, vel_now = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
+    for i in range(n):
+        for _ in range(100):
+            j = int(rng.integers(segs.len2_m2.size))
+            f_cmd, f_now = rng.uniform(0.0, 14.0, 2)
+            gap = _reach_m(max(f_cmd, f_now), float(a[i])) * (1.0 + rng.uniform(-spread, spread))
+            d = segs.delta_m[j]
+            normal = np.array([-d[1], d[0]]) / math.sqrt(float(segs.len2_m2[j]))
+            p = segs.start_m[j] + rng.uniform(0.05, 0.95) * d
+            side = 1.0 if segs.contains((p + 0.01 * normal)[None])[0] else -1.0
+            q = p + side * (MARGIN_M + gap) * normal  # inside, toward the wall = -side·normal
+            if outside and i == 0:
+                q = p - side * rng.uniform(0.1, 3.0) * normal
+            elif not segs.contains(q[None])[0]:
+                continue
+            xy[i] = q
+            at_wall = math.atan2(-side * normal[1], -side * normal[0])
+            vel[i] = f_cmd * _unit(at_wall + rng.uniform(-0.4, 0.4))
+            vel_now[i] = f_now * _unit(at_wall + rng.uniform(-0.4, 0.4))
+            break
+    return xy, vel, vel_now, a
+
+
+@pytest.mark.parametrize("scan", ["python", "numpy"])
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    spread=st.sampled_from([1e-12, 1e-9, 1e-6, 1e-2, 0.5]),
+    outside=st.booleans(),
+    n=st.sampled_from([1, 3, 7]),
+)
+def test_geofence_fast_path_equals_the_full_computation_at_the_bound(
+    monkeypatch, scan: str, seed: int, spread: float, outside: bool, n: int
+) -> None:  # type: ignore[no-untyped-def]
+    if scan == "numpy":
+        monkeypatch.setattr(sp, "_SCALAR_PAIRS_MAX", 0)
+    segs = sp.BoundarySegments.from_polygon(U_SHAPE)
+    xy, vel, vel_now, a = _fence_case(segs, np.random.default_rng(seed), n, spread, outside)
+    for now in (vel_now, None):
+        got = sp.geofence_velocity(xy, vel, segs, MARGIN_M, a, vel_now_mps=now)
+        ref = sp._geofence_dense(xy, vel, segs, MARGIN_M, a, REACTION_S, 2.0, 2.0, now)
+        assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+
+
+@pytest.mark.parametrize("pairs_max", [0, 10**6])  # the numpy scan, the Python scan
+def test_geofence_pairs_are_the_components_bit_for_bit(monkeypatch, pairs_max: int) -> None:  # type: ignore[no-untyped-def]
+    """Both scans return :meth:`BoundarySegments._components`' values for the kept pairs."""
+    monkeypatch.setattr(sp, "_SCALAR_PAIRS_MAX", pairs_max)
+    segs = sp.BoundarySegments.from_polygon(U_SHAPE)
+    rng = np.random.default_rng(3)
+    xy = np.array([p for p in rng.uniform(0, 300, (60, 2)) if segs.contains(p[None])[0]])[:8]
+    vel = rng.normal(0.0, 30.0, xy.shape)  # fast: most pairs are kept
+    a = np.full(xy.shape[0], 3.0)
+    wx, wy, t, dist = segs._components(xy)
+    py = sp._fence_pairs(segs, xy, vel, None, vel.tolist(), None, a, MARGIN_M, REACTION_S)
+    assert len(py[0]) > 10
+    for i, ex, ey, d in zip(*py, strict=True):
+        j = int(np.flatnonzero((wx[i] == ex) & (wy[i] == ey))[0])
+        assert d == dist[i, j] and t[i, j] > 0.0
+
+
+def test_geofence_corner_goes_to_the_full_computation(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    calls = []
+    dense = sp._geofence_dense
+
+    def spy(*args):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return dense(*args)
+
+    monkeypatch.setattr(sp, "_geofence_dense", spy)
+    segs = sp.BoundarySegments.from_polygon(Polygon([(0, 0), (100, 0), (100, 100), (0, 100)]))
+    xy = np.array([[94.0, 94.0], [50.0, 50.0]])  # one drone in the NE corner
+    vel = np.array([[8.0, 8.0], [1.0, 0.0]])  # flying into it
+    out, hit = sp.geofence_velocity(xy, vel, segs, MARGIN_M, np.full(2, 3.0))
+    assert calls == [1]
+    assert hit.tolist() == [True, False] and np.all(out[0] < vel[0])
+    ref = dense(xy, vel, segs, MARGIN_M, np.full(2, 3.0), REACTION_S, 2.0, 2.0, None)
+    assert np.array_equal(out, ref[0])
+
+
+def test_contains_is_shapely_contains_xy_including_the_boundary() -> None:
+    segs = sp.BoundarySegments.from_polygon(U_SHAPE)
+    rng = np.random.default_rng(5)
+    pts = np.vstack([rng.uniform(-10, 310, (200, 2)), segs.start_m, [[45.0, 40.0], [150, 80]]])
+    expect = shapely.contains_xy(U_SHAPE, pts[:, 0], pts[:, 1])
+    assert np.array_equal(segs.contains(pts), expect)
+    assert not segs.contains(np.array([[45.0, 40.0]]))[0]  # in the hole
+
+
+# --- the baro noise --------------------------------------------------------------------------
+def test_batched_baro_noise_is_the_per_step_draws(plant) -> None:  # type: ignore[no-untyped-def]
+    """Two and a half blocks of the batched noise equal one (n,) draw per autopilot step."""
+    plant._baro_rng = rng_for(int(plant._setup.seed), Stream.GNSS, 1)
+    plant._baro_block, plant._baro_row = np.empty((0, plant.n_drones)), 0
+    expect = rng_for(int(plant._setup.seed), Stream.GNSS, 1)
+    for _ in range(int(2.5 * plant.autopilot_hz)):
+        want = sp.BARO_SIGMA_M * expect.standard_normal(plant.n_drones)
+        assert np.array_equal(plant._baro_noise(), want)
