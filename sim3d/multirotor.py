@@ -3,8 +3,10 @@
 Each drone is one PyBullet body loaded from its airframe's URDF. PyBullet integrates the
 rigid-body motion, gravity and contacts; this module supplies, every physics step, the
 rotor and aerodynamic wrench as ONE ``applyExternalForce`` and ONE ``applyExternalTorque``
-per body (both in the body frame, at the centre of mass). All maths runs in numpy over
-``(n, ...)`` arrays; the only per-body Python work is the PyBullet calls themselves.
+per body (both in the body frame, at the centre of mass). All maths runs over ``(n, ...)``
+arrays, in three small compiled (numba) loops per autopilot tick, the state read, the drag
+refresh and the held block (numpy's per-call overhead, not arithmetic, was the cost at
+3-30 drones); the only per-body Python work is the PyBullet calls themselves.
 
 Frames and conventions (see docs/physics.md):
 
@@ -35,13 +37,15 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+import struct
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from enum import IntEnum, StrEnum
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pybullet as p
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from chaoswarm.errors import ScenarioError, SimulationFailure
@@ -69,7 +73,11 @@ log = logging.getLogger(__name__)
 _ZERO3 = (0.0, 0.0, 0.0)
 _CONTACT_TOL_M = 1.0e-3  #: contact points farther apart than this are not touching
 _MAX_BODY_VELOCITY = 1.0e4  #: PyBullet's velocity clamp, lifted far above any real flight
-_SQRT3 = math.sqrt(3.0)
+#: The divergence screen flags |v|² above (1 − this) · limit², so that a sum-order round-off
+#: difference from the exact check (numpy's einsum) can never let a diverged drone through.
+_SPEED_SCREEN_MARGIN = 1.0e-9
+#: Three doubles (one force or torque) per item: the held-block wrench rows as tuples.
+_UNPACK_VEC3 = struct.Struct("3d").iter_unpack
 
 
 # -- value objects and choices -----------------------------------------------------------
@@ -215,6 +223,173 @@ def ground_effect_factor(
     r = np.asarray(rotor_radius_m, dtype=np.float64)
     z = np.maximum(np.asarray(height_m, dtype=np.float64), min_height_ratio * r)
     return 1.0 / (1.0 - (r / (4.0 * z)) ** 2)
+
+
+# -- compiled kernels --------------------------------------------------------------------
+# Why compiled: for 3 to 30 drones the per-tick numpy work of the swarm is some 40 small
+# calls at about a microsecond each (numpy's per-call overhead, not arithmetic). Each of
+# these loops over the drones does the same arithmetic in one call of about a microsecond.
+# They evaluate the formulas of the module docstring in a fixed, documented order; numpy's
+# matmul/einsum/sum forms (kept in tests/test_multirotor_kernel.py as the specification)
+# sum in an order that depends on the BLAS build and the array size, so the two agree to
+# round-off (a few ulp), not bit for bit. All arrays are float64 (``alive`` bool) and
+# C-contiguous, so that each kernel compiles once (cached on disk).
+@njit(cache=True)
+def _rotation_kernel(
+    x: NDArray[np.float64], rot9: NDArray[np.float64], omega_body: NDArray[np.float64]
+) -> None:  # pragma: no cover - compiled
+    """R and the body rate from the state rows ``x`` = [pos, quat, vel, omega_world], (n, 13).
+
+    Writes ``rot9`` (n, 9), R row-major with ``v_world = R v_body``, R = (q qᵀ) · C summed
+    in ascending qq index (xx, yy, zz, ww for the diagonal), and ``omega_body`` (n, 3),
+    ω_b = Rᵀ ω_w summed over j = 0, 1, 2.
+    """
+    for i in range(x.shape[0]):
+        qx, qy, qz, qw = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
+        xx, yy, zz, ww = qx * qx, qy * qy, qz * qz, qw * qw
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx, wy, wz = qw * qx, qw * qy, qw * qz
+        r00 = ((xx - yy) - zz) + ww
+        r01 = 2.0 * xy - 2.0 * wz
+        r02 = 2.0 * xz + 2.0 * wy
+        r10 = 2.0 * xy + 2.0 * wz
+        r11 = ((yy - xx) - zz) + ww
+        r12 = 2.0 * yz - 2.0 * wx
+        r20 = 2.0 * xz - 2.0 * wy
+        r21 = 2.0 * yz + 2.0 * wx
+        r22 = ((zz - xx) - yy) + ww
+        rot9[i, 0], rot9[i, 1], rot9[i, 2] = r00, r01, r02
+        rot9[i, 3], rot9[i, 4], rot9[i, 5] = r10, r11, r12
+        rot9[i, 6], rot9[i, 7], rot9[i, 8] = r20, r21, r22
+        o0, o1, o2 = x[i, 10], x[i, 11], x[i, 12]
+        omega_body[i, 0] = r00 * o0 + r10 * o1 + r20 * o2
+        omega_body[i, 1] = r01 * o0 + r11 * o1 + r21 * o2
+        omega_body[i, 2] = r02 * o0 + r12 * o1 + r22 * o2
+
+
+@njit(cache=True)
+def _aero_kernel(
+    x: NDArray[np.float64],
+    wind: NDArray[np.float64],
+    neg_drag_c: NDArray[np.float64],
+    rot9: NDArray[np.float64],
+    alive: NDArray[np.bool_],
+    max_abs_pos_m: float,
+    speed_sq_screen: float,
+    screen: bool,
+    aero6: NDArray[np.float64],
+) -> int:  # pragma: no cover - compiled
+    """Divergence screen, then the held drag force in the body frame.
+
+    With ``screen``: if any alive drone's state row of ``x`` (n, 13) is non-finite, has a
+    |position component| above ``max_abs_pos_m``, |v|² above ``speed_sq_screen`` (m²/s²)
+    or R₂₂ < 0, return 1 at once (nothing written): the caller runs the exact checks and
+    calls again without the screen. Otherwise write into ``aero6[:, :3]`` (n, 6) the drag
+    F_b = Rᵀ F_w, F_w = −c_xy |v_a,h| v_a,h − c_z |v_a,z| v_a,z, v_a = v − ``wind`` (n, 3),
+    ``neg_drag_c`` (n, 3) = −[c_xy, c_xy, c_z], and return 2 if any of it is non-finite,
+    else 0.
+    """
+    n = x.shape[0]
+    if screen:
+        for i in range(n):
+            if not alive[i]:
+                continue
+            for c in range(13):
+                if not math.isfinite(x[i, c]):
+                    return 1
+            if abs(x[i, 0]) > max_abs_pos_m or abs(x[i, 1]) > max_abs_pos_m:
+                return 1
+            if abs(x[i, 2]) > max_abs_pos_m or rot9[i, 8] < 0.0:
+                return 1
+            if x[i, 7] * x[i, 7] + x[i, 8] * x[i, 8] + x[i, 9] * x[i, 9] > speed_sq_screen:
+                return 1
+    finite = True
+    for i in range(n):
+        a0 = x[i, 7] - wind[i, 0]
+        a1 = x[i, 8] - wind[i, 1]
+        a2 = x[i, 9] - wind[i, 2]
+        h = math.hypot(a0, a1)
+        f0 = h * neg_drag_c[i, 0] * a0
+        f1 = h * neg_drag_c[i, 1] * a1
+        f2 = abs(a2) * neg_drag_c[i, 2] * a2
+        b0 = f0 * rot9[i, 0] + f1 * rot9[i, 3] + f2 * rot9[i, 6]
+        b1 = f0 * rot9[i, 1] + f1 * rot9[i, 4] + f2 * rot9[i, 7]
+        b2 = f0 * rot9[i, 2] + f1 * rot9[i, 5] + f2 * rot9[i, 8]
+        aero6[i, 0], aero6[i, 1], aero6[i, 2] = b0, b1, b2
+        if not (math.isfinite(b0) and math.isfinite(b1) and math.isfinite(b2)):
+            finite = False
+    return 0 if finite else 2
+
+
+@njit(cache=True)
+def _block_kernel(
+    cmd: NDArray[np.float64],
+    w0: NDArray[np.float64],
+    wmin: NDArray[np.float64],
+    wmax: NDArray[np.float64],
+    lag_pow: NDArray[np.float64],
+    wrench_per_w2: NDArray[np.float64],
+    aero6: NDArray[np.float64],
+    km_over_eta: NDArray[np.float64],
+    wh_per_w_step: float,
+    energy_wh: NDArray[np.float64],
+    battery_wh: NDArray[np.float64],
+    wrench: NDArray[np.float64],
+    power_w: NDArray[np.float64],
+    e_wh: NDArray[np.float64],
+    w_end: NDArray[np.float64],
+) -> bool:  # pragma: no cover - compiled
+    """Motor lag, wrench, power and energy of an m-step held block, step-major.
+
+    Inputs: ``cmd``, ``w0`` (n, k) command and current rotor speeds (rad/s, finite),
+    ``wmin``/``wmax`` (n, k) clip range, ``lag_pow`` (m, n) e^{−j dt/τ} for j = 1..m,
+    ``wrench_per_w2`` (n, k, 6), ``aero6`` (n, 6) held [F_aero, 0, 0, 0], ``km_over_eta``
+    (n, k), ``energy_wh`` and ``battery_wh`` (n,). Per step j and drone i, rotor r:
+    ω_c = min(max(cmd, ω_min), ω_max), ω = (ω_0 − ω_c) λ^j + ω_c, and, summed over r in
+    order from 0.0: ``wrench[j, i]`` (m, n, 6) = Σ ω² W_r + aero6, ``power_w[j, i]`` (m, n)
+    = Σ ω·ω·ω k_m/η; ``e_wh[j, i]`` (m, n) = E + Σ_{l<=j} P_l dt (step order);
+    ``w_end`` (n, k) = ω at the last step. Returns whether any ``e_wh[-1] >= battery_wh``.
+    """
+    m = lag_pow.shape[0]
+    n, k = cmd.shape
+    empty = False
+    wc = np.empty(k)
+    dw = np.empty(k)
+    for i in range(n):
+        for r in range(k):
+            c = max(cmd[i, r], wmin[i, r])
+            c = min(c, wmax[i, r])
+            wc[r] = c
+            dw[r] = w0[i, r] - c
+        e = energy_wh[i]
+        for j in range(m):
+            lp = lag_pow[j, i]
+            f0 = f1 = f2 = f3 = f4 = f5 = 0.0
+            pw = 0.0
+            for r in range(k):
+                w = dw[r] * lp + wc[r]
+                w2 = w * w
+                f0 += w2 * wrench_per_w2[i, r, 0]
+                f1 += w2 * wrench_per_w2[i, r, 1]
+                f2 += w2 * wrench_per_w2[i, r, 2]
+                f3 += w2 * wrench_per_w2[i, r, 3]
+                f4 += w2 * wrench_per_w2[i, r, 4]
+                f5 += w2 * wrench_per_w2[i, r, 5]
+                pw += w2 * w * km_over_eta[i, r]
+                if j == m - 1:
+                    w_end[i, r] = w
+            wrench[j, i, 0] = f0 + aero6[i, 0]
+            wrench[j, i, 1] = f1 + aero6[i, 1]
+            wrench[j, i, 2] = f2 + aero6[i, 2]
+            wrench[j, i, 3] = f3 + aero6[i, 3]
+            wrench[j, i, 4] = f4 + aero6[i, 4]
+            wrench[j, i, 5] = f5 + aero6[i, 5]
+            power_w[j, i] = pw
+            e += pw * wh_per_w_step  # E + P_1 dt + P_2 dt + ..., in step order
+            e_wh[j, i] = e
+        if e >= battery_wh[i]:
+            empty = True
+    return empty
 
 
 # -- the swarm ---------------------------------------------------------------------------
@@ -432,19 +607,20 @@ class MultirotorSwarm:
         self._vel, self._omega_w = self._x[:, 7:10], self._x[:, 10:13]
         self._pos[:] = pos0
         self._quat[:] = [p.getQuaternionFromEuler([0.0, 0.0, float(y)]) for y in yaw0]
-        # Rotation cache, rewritten in place by every state read (rotation() hands out copies).
-        self._qq = np.empty((n, 4, 4))
-        self._qq16 = self._qq.reshape(n, 16)
-        self._quat_col, self._quat_row = self._quat[:, :, None], self._quat[:, None, :]
+        # Rotation and body-rate caches, rewritten in place by every state read (rotation()
+        # and state() hand out copies).
         self._rot9 = np.empty((n, 9))
         self._rot = self._rot9.reshape(n, 3, 3)
-        self._rot[:] = quat_to_rotmat(self._quat)
+        self._omega_b = np.empty((n, 3))
+        self._zero_wind = np.zeros((n, 3))  # wind None: v − 0 is v exactly
+        # |v|² screen of the divergence check (conservative, see _SPEED_SCREEN_MARGIN).
+        self._speed_sq_screen = self.max_speed_mps**2 * (1.0 - _SPEED_SCREEN_MARGIN)
+        self._set_read_packer()
         self._state_step = -1  # world step of the cached state
         # Held drag force, body frame, N: a view of [F_aero, 0, 0, 0] per drone (n, 6), the
         # form the block adds to the wrench.
         self._aero6 = np.zeros((n, 6))
         self._aero_body = self._aero6[:, :3]
-        self._aero_row = self._aero6[:, None, :3]  # (n, 1, 3): the drag product's out
         self._wrench = np.zeros((n, 6))
         self._start_step = world.step_count
         self._lag_pow_cache: dict[int, NDArray[np.float64]] = {}
@@ -518,7 +694,7 @@ class MultirotorSwarm:
             self._pos.copy(),
             self._vel.copy(),
             self._quat.copy(),
-            np.einsum("nji,nj->ni", self._rot, self._omega_w),
+            self._omega_b.copy(),  # Rᵀ ω_world, computed by the read
         )
 
     def rotation(self) -> NDArray[np.float64]:
@@ -567,6 +743,8 @@ class MultirotorSwarm:
         """
         n, k = self.n, self.k
         cmd = np.asarray(rotor_speed_cmd, dtype=np.float64)
+        if not cmd.flags.c_contiguous:  # the block kernel takes C-ordered arrays
+            cmd = np.ascontiguousarray(cmd)
         if cmd.shape != (n, k):
             raise ScenarioError("rotor_speed_cmd", cmd.shape, f"an array of shape ({n}, {k})")
         if not math.isfinite(cmd.sum()):  # NaN/inf anywhere (a finite overflow: no-op below)
@@ -586,51 +764,47 @@ class MultirotorSwarm:
             remaining -= m
 
     def _lag_powers(self, m: int) -> NDArray[np.float64]:
-        """(m, n, k): e^{−j dt/τ} for j = 1..m, spread over the rotors (cached per block length).
-
-        Stored full-size (not (m, n, 1)) so that the lag product is one contiguous pass.
-        """
+        """(m, n): e^{−j dt/τ} for j = 1..m (numpy's power; cached per block length)."""
         cached = self._lag_pow_cache.get(m)
         if cached is None:
-            powers = self._lag[None, :, :] ** np.arange(1, m + 1, dtype=np.float64)[:, None, None]
-            cached = np.ascontiguousarray(np.broadcast_to(powers, (m, self.n, self.k)))
+            powers = self._lag[None, :, 0] ** np.arange(1, m + 1, dtype=np.float64)[:, None]
+            cached = np.ascontiguousarray(powers)
             self._lag_pow_cache[m] = cached
         return cached
 
     def _run_block(self, cmd: NDArray[np.float64], m: int) -> None:
         """m physics steps under one command, with the aerodynamic terms held.
 
-        All numpy work is done once per block, on step-major ``(m, n, ...)`` arrays; per
-        physics step only the PyBullet calls remain (one force + one torque per powered
-        body, the step, one contact query), indexing lists built once per block, and,
-        only when a battery may run out inside the block, the energy update.
+        One compiled call (:func:`_block_kernel`) gives the whole block on step-major
+        ``(m, n, ...)`` arrays; per physics step only the PyBullet calls remain (one force
+        + one torque per powered body, the step, one contact query), fed by one iterator
+        over the block's wrench rows, and, only when a battery may run out inside the
+        block, the energy update.
         """
         n = self.n
-        # ω_j = ω_c + (ω_0 − ω_c) e^{−j dt/τ},  j = 1..m   (out drones: ω_min = ω_max = 0)
-        wc = np.minimum(np.maximum(cmd, self._wmin), self._wmax)  # (n, k)
-        w = (self._w - wc) * self._lag_powers(m)  # (m, n, k)
-        w += wc
-        w2 = w * w
-        # Body wrench per step: rotor terms, per drone (m, k) @ (k, 6) (one small matmul
-        # per drone, not per step and drone), written into a step-major (m, n, 6) array so
-        # that one tolist() gives each step's [F_0, τ_0, F_1, τ_1, ...]; plus the held
-        # aero force as [F_aero, 0, 0, 0] per drone: one contiguous broadcast add instead
-        # of a strided one (τ + 0.0 is τ, up to the sign of an exact zero).
         wrench = np.empty((m, n, 6))
-        np.matmul(w2.transpose(1, 0, 2), self._wrench_per_w2, out=wrench.transpose(1, 0, 2))
-        wrench += self._aero6
-        # P = Σ k_m ω³ / η  (W);  energy per step P dt (Wh), accumulated step by step:
-        # e[j] is the energy after step j + 1 (accumulate adds in order, so it equals the
-        # step-by-step sum E + P_1 dt + P_2 dt + ... bit for bit).
-        power = np.multiply(w2, w)
-        power *= self._km_over_eta_s
-        power = power.sum(axis=2)  # (m, n)
-        e = power * self._wh_per_w_step
-        e[0] += self._energy_wh
-        np.add.accumulate(e, axis=0, out=e)
+        power = np.empty((m, n))
+        e = np.empty((m, n))
+        w_end = np.empty((n, self.k))
         # The battery can only run out inside this block if it has run out at its end;
         # then (rarely) the energy is updated and checked on every step.
-        check_battery = bool((e[-1] >= self.battery_wh).any())
+        check_battery = _block_kernel(
+            cmd,
+            self._w,
+            self._wmin,
+            self._wmax,
+            self._lag_powers(m),
+            self._wrench_per_w2,
+            self._aero6,
+            self._km_over_eta_s,
+            self._wh_per_w_step,
+            self._energy_wh,
+            self.battery_wh,
+            wrench,
+            power,
+            e,
+            w_end,
+        )
 
         cid = self._cid
         apply_f, apply_t, frame, zero = (
@@ -641,10 +815,12 @@ class MultirotorSwarm:
         )
         world_step, contact_points = self._world.step, p.getContactPoints
         self._powered_changed = False
-        ids, rows = self._block_lists(wrench)
+        ids, ft = self._block_rows(wrench, 0)
         for j in range(m):
-            ft = iter(rows[j])  # F_0, τ_0, F_1, τ_1, ...: zip(ft, ft) pairs them
-            for b, f, t in zip(ids, ft, ft, strict=True):
+            # ft yields F_0, τ_0, F_1, τ_1, ... over the whole block (3-tuples, from the
+            # wrench buffer): zip(ids, ft, ft) pairs them and takes exactly one step's
+            # worth, as zip stops at the end of ids before drawing from ft.
+            for b, f, t in zip(ids, ft, ft):  # noqa: B905 - ft is longer by design
                 apply_f(b, -1, f, zero, frame, cid)  # positional: keyword parsing costs
                 apply_t(b, -1, t, frame, cid)
             world_step()
@@ -661,27 +837,28 @@ class MultirotorSwarm:
                 e[j + 1 :, out] = e[j, out]  # no energy after this step
                 power[:, out] = 0.0
                 wrench[:, out] = 0.0
-                ids, rows = self._block_lists(wrench)
+                ids, ft = self._block_rows(wrench, j + 1)
         self._energy_wh = e[-1].copy()
-        w_end = w[-1]
         if self._n_out:
             w_end[~self._alive] = 0.0
         self._w = w_end
         self._wrench = wrench[-1]
         self._power_w = power[-1]
 
-    def _block_lists(
-        self, wrench: NDArray[np.float64]
-    ) -> tuple[list[int], list[list[list[float]]]]:
-        """Body ids of the powered drones and, per step, their forces and torques.
+    def _block_rows(
+        self, wrench: NDArray[np.float64], start: int
+    ) -> tuple[list[int], Iterator[tuple[float, float, float]]]:
+        """Body ids of the powered drones and an iterator over their forces and torques.
 
-        ``wrench`` is step-major (m, n, 6); ``rows[j]`` is ``[F_0, τ_0, F_1, τ_1, ...]``
-        over the powered drones (3-lists, body frame, N and N m), from one tolist().
+        ``wrench`` is step-major (m, n, 6); the iterator yields, for steps ``start``..m−1
+        in order, ``F_0, τ_0, F_1, τ_1, ...`` over the powered drones (3-tuples, body frame,
+        N and N m). Unpacked lazily from the buffer: a float tuple is cheaper to build than
+        the nested lists of ``tolist()``, and PyBullet reads either as a sequence.
         """
         idx = self._powered_idx
-        m, n_pow = wrench.shape[0], idx.size
-        sel = wrench if n_pow == self.n else wrench[:, idx]
-        return self._powered_ids, sel.reshape(m, 2 * n_pow, 3).tolist()
+        # (Mixed slice + index gives a strided result: the buffer must be C-ordered.)
+        sel = wrench[start:] if idx.size == self.n else np.ascontiguousarray(wrench[start:, idx])
+        return self._powered_ids, _UNPACK_VEC3(sel)
 
     def _check_battery(self) -> None:
         if (self._energy_wh >= self.battery_wh).any():
@@ -694,7 +871,12 @@ class MultirotorSwarm:
 
     # -- internals ---------------------------------------------------------------------
     def _read_state(self) -> None:
-        """Read every body that is still in the world (two PyBullet calls per body)."""
+        """Read every body that is still in the world (two PyBullet calls per body).
+
+        The floats go straight into the state cache (all bodies read) or a scratch row
+        block (some removed) through one ``struct.pack_into``: cheaper than building an
+        array from the list. R and the body rate then come from one compiled call.
+        """
         cid = self._cid
         get_pq, get_v = p.getBasePositionAndOrientation, p.getBaseVelocity
         flat: list[float] = []
@@ -705,38 +887,44 @@ class MultirotorSwarm:
             flat += q
             flat += v
             flat += om
-        idx = self._read_idx
-        if idx.size:
-            x = np.fromiter(flat, np.float64, 13 * idx.size).reshape(idx.size, 13)
-            if idx.size == self.n:
-                self._x[:] = x
-            else:
-                self._x[idx] = x
-        # R = (q qᵀ) · C into preallocated buffers (quat_to_rotmat without temporaries).
-        np.multiply(self._quat_col, self._quat_row, out=self._qq)
-        np.matmul(self._qq16, _QQ_TO_R, out=self._rot9)
+        if flat:
+            self._read_pack(self._read_buf, 0, *flat)
+            if self._read_buf is not self._x:
+                self._x[self._read_idx] = self._read_buf
+        _rotation_kernel(self._x, self._rot9, self._omega_b)
         self._state_step = self._world.step_count
+
+    def _set_read_packer(self) -> None:
+        """The packer and target of :meth:`_read_state` for the bodies now in the world."""
+        c = self._read_idx.size
+        self._read_pack = struct.Struct(f"{13 * c}d").pack_into
+        self._read_buf = self._x if c == self.n else np.empty((c, 13))
 
     def _refresh_aero(self, wind_mps: ArrayLike | None) -> None:
         """Read the state, check it, and recompute the held drag and ground-effect terms."""
         if self._state_step != self._world.step_count:
             self._read_state()
-        self._check_divergence()
-        vel = self._vel
-        v_air = vel if wind_mps is None else vel - np.asarray(wind_mps, dtype=np.float64)
-        # F_w = −c_xy |v_a,h| v_a,h ;  −c_z |v_a,z| v_a,z     (world frame)
-        coef = np.abs(v_air)  # per-axis factor c |v_a|: column 2 is |v_a,z| already
-        coef[:, :2] = np.hypot(v_air[:, 0], v_air[:, 1])[:, None]
-        coef *= self._neg_drag_c  # −[c_xy, c_xy, c_z], zero for drones that are out
-        coef *= v_air  # the drag force, world
-        # Body frame: F_b = Rᵀ F_w (held for aero_every steps; rotates with the body),
-        # written straight into the held [F_aero, 0, 0, 0] rows.
-        aero = self._aero_body
-        np.matmul(coef[:, None, :], self._rot, out=self._aero_row)
-        # A NaN wind must not reach PyBullet. (One sum: NaN/inf anywhere makes it
-        # non-finite; a finite overflow only sends us to the exact per-row check.) The
-        # held force is cleaned before a failure is reported (RAISE must not leave NaN).
-        if not math.isfinite(aero.sum()):
+        if wind_mps is None:
+            wind = self._zero_wind
+        else:
+            wind = np.asarray(wind_mps, dtype=np.float64)
+            if wind.shape != (self.n, 3) or not wind.flags.c_contiguous:
+                wind = np.ascontiguousarray(np.broadcast_to(wind, (self.n, 3)))
+        # F_w = −c_xy |v_a,h| v_a,h ;  −c_z |v_a,z| v_a,z (world frame), held in the body
+        # frame F_b = Rᵀ F_w for aero_every steps (it rotates with the body), written into
+        # the held [F_aero, 0, 0, 0] rows; −[c_xy, c_xy, c_z] is zero for drones that are
+        # out. The kernel first screens the state (a conservative superset of the exact
+        # divergence checks); only if that flags a drone do the exact checks run, before
+        # the drag as always (they may take drones out, or raise with the old force held).
+        args = (self._x, wind, self._neg_drag_c, self._rot9, self._alive, self.max_abs_pos_m)
+        flags = _aero_kernel(*args, self._speed_sq_screen, True, self._aero6)
+        if flags == 1:
+            self._check_divergence()
+            flags = _aero_kernel(*args, self._speed_sq_screen, False, self._aero6)
+        # A NaN wind must not reach PyBullet. The held force is cleaned before a failure
+        # is reported (RAISE must not leave NaN).
+        if flags == 2:
+            aero = self._aero_body
             bad = np.flatnonzero(~np.isfinite(aero).all(axis=1) & self._alive)
             details = [(int(i), f"aerodynamic force {aero[i]}") for i in bad]
             np.nan_to_num(aero, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
@@ -749,17 +937,7 @@ class MultirotorSwarm:
             self._wrench_per_w2 = self._wrench_thrust * ge[:, :, None] + self._wrench_react
 
     def _check_divergence(self) -> None:
-        # Fast path, two passes over the cache: column-wise max |x| (NaN propagates), then
-        # plain Python on 13 floats. |v| <= √3 max_i |v_i|, so passing with that bound is
-        # conclusive; anything else goes to the exact per-drone checks below.
-        big = np.abs(self._x).max(axis=0).tolist()
-        if (
-            math.isfinite(sum(big))
-            and max(big[0:3]) <= self.max_abs_pos_m
-            and max(big[7:10]) * _SQRT3 <= self.max_speed_mps
-            and self._rot[:, 2, 2].min() >= 0.0
-        ):
-            return
+        """The exact divergence / non-finite checks (run when the kernel's screen flags)."""
         alive = self._alive
         finite = np.isfinite(self._pos).all(1) & np.isfinite(self._vel).all(1)
         finite &= np.isfinite(self._quat).all(1) & np.isfinite(self._omega_w).all(1)
@@ -887,3 +1065,4 @@ class MultirotorSwarm:
         idx = self._read_idx[self._read_idx != i]
         self._read_idx = idx
         self._read_ids = [self.body_ids[j] for j in idx]
+        self._set_read_packer()
