@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot import _kernels as _kern
-from autopilot.design import GainSet
+from autopilot.design import GainSet, PidGains
 from autopilot.mixer import Mixer
 from autopilot.vehicle import VehicleParams
 
@@ -279,11 +279,13 @@ class _StepConstants:
 
     ``consts`` is indexed by ``autopilot._kernels.C_*``; ``gains`` (7, 3) holds, per axis,
     kp_v, ki_v, the velocity integrator clamp i_limit / ki, kp_r, ki_r, kd_r and the rate
-    integrator clamp (0 where ki = 0: no integral).
+    integrator clamp (0 where ki = 0: no integral); ``gains_wind_ff`` the same with the
+    horizontal velocity loop designed for a fed-forward wind estimate.
     """
 
     consts: NDArray[np.float64]  #: (N_CONSTS,)
-    gains: NDArray[np.float64]  #: (7, 3)
+    gains: NDArray[np.float64]  #: (7, 3), with ``vel_xy``
+    gains_wind_ff: NDArray[np.float64]  #: (7, 3), with ``vel_xy_wind_ff``
     inertia: NDArray[np.float64]  #: (3, 3) J, kg m²
     inverse: NDArray[np.float64]  #: (k, 4) mixer B = pinv(A)
     allocation: NDArray[np.float64]  #: (4, k) mixer A
@@ -317,21 +319,19 @@ class _StepConstants:
         c[_kern.C_YAW_MIN_SPEED] = cfg.yaw_follow_min_speed_mps
         c[_kern.C_MIN_SPEED_SQ] = mixer.min_speed_sq
         c[_kern.C_MAX_SPEED_SQ] = mixer.max_speed_sq
-        ki_v = np.array([g.vel_xy.ki, g.vel_xy.ki, g.vz.ki])
         ki_r = np.array([g.rate_rp.ki, g.rate_rp.ki, g.rate_yaw.ki])
-        gains = np.array(
-            [
-                [g.vel_xy.kp, g.vel_xy.kp, g.vz.kp],
-                ki_v,
-                _i_bound(ki_v, np.array([g.vel_xy.i_limit, g.vel_xy.i_limit, g.vz.i_limit])),
-                [g.rate_rp.kp, g.rate_rp.kp, g.rate_yaw.kp],
-                ki_r,
-                [g.rate_rp.kd, g.rate_rp.kd, g.rate_yaw.kd],
-                _i_bound(
-                    ki_r, np.array([g.rate_rp.i_limit, g.rate_rp.i_limit, g.rate_yaw.i_limit])
-                ),
-            ]
-        )
+        rate_rows = [
+            [g.rate_rp.kp, g.rate_rp.kp, g.rate_yaw.kp],
+            ki_r,
+            [g.rate_rp.kd, g.rate_rp.kd, g.rate_yaw.kd],
+            _i_bound(ki_r, np.array([g.rate_rp.i_limit, g.rate_rp.i_limit, g.rate_yaw.i_limit])),
+        ]
+
+        def rows(vel_xy: PidGains) -> NDArray[np.float64]:
+            ki_v = np.array([vel_xy.ki, vel_xy.ki, g.vz.ki])
+            bound_v = _i_bound(ki_v, np.array([vel_xy.i_limit, vel_xy.i_limit, g.vz.i_limit]))
+            return np.array([[vel_xy.kp, vel_xy.kp, g.vz.kp], ki_v, bound_v, *rate_rows])
+
         flags = (
             (_kern.F_CRAB if cfg.crab_compensation else 0)
             | (_kern.F_DRAG_FF if cfg.drag_feedforward else 0)
@@ -340,7 +340,8 @@ class _StepConstants:
         f64 = np.float64
         return cls(
             consts=c,
-            gains=gains,
+            gains=rows(g.vel_xy),
+            gains_wind_ff=rows(g.vel_xy_wind_ff),
             inertia=np.ascontiguousarray(v.inertia_kgm2, dtype=f64),
             inverse=np.ascontiguousarray(mixer.inverse, dtype=f64),
             allocation=np.ascontiguousarray(mixer.allocation, dtype=f64),
@@ -385,6 +386,16 @@ class Cascade:
         w = np.zeros((n, 4))
         w[:, 0] = self.vehicle.weight_n
         return self.mixer.mix(w).rotor_speed_radps
+
+    def _feeds_wind(self, wind_est_mps: NDArray[np.float64] | None) -> bool:
+        """Whether this step feeds a wind estimate forward, and so flies ``vel_xy_wind_ff``.
+
+        With crab compensation on and an estimate given, the drag feed-forward carries the
+        wind and the horizontal integrator only trims the estimator's residual, so its PI
+        zero is the design's lower one; otherwise the integrator alone absorbs the wind and
+        ``vel_xy`` applies (docs/autopilot.md, "Two velocity integrators").
+        """
+        return wind_est_mps is not None and self.config.crab_compensation
 
     def step(
         self,
@@ -464,7 +475,7 @@ class Cascade:
             np.ascontiguousarray(state.prev_rates_radps, dtype=f64),
             np.ascontiguousarray(state.yaw_sp_rad, dtype=f64),
             k.consts,
-            k.gains,
+            k.gains_wind_ff if self._feeds_wind(wind_est_mps) else k.gains,
             k.inertia,
             k.inverse,
             k.allocation,
@@ -565,9 +576,10 @@ class Cascade:
 
         # --- velocity PI (xy and z gains differ)
         e_v = v_cmd - est.vel_mps
-        kp_v = np.array([g_set.vel_xy.kp, g_set.vel_xy.kp, g_set.vz.kp])
-        ki_v = np.array([g_set.vel_xy.ki, g_set.vel_xy.ki, g_set.vz.ki])
-        il_v = np.array([g_set.vel_xy.i_limit, g_set.vel_xy.i_limit, g_set.vz.i_limit])
+        g_xy = g_set.vel_xy_wind_ff if self._feeds_wind(wind_est_mps) else g_set.vel_xy
+        kp_v = np.array([g_xy.kp, g_xy.kp, g_set.vz.kp])
+        ki_v = np.array([g_xy.ki, g_xy.ki, g_set.vz.ki])
+        il_v = np.array([g_xy.i_limit, g_xy.i_limit, g_set.vz.i_limit])
         a_cmd, vel_i_cand = _pi_step(kp_v, ki_v, il_v, state.vel_integral_m, e_v, dt_s)
         if cfg.drag_feedforward:
             air_speed = np.hypot(v_air_cmd[:, 0], v_air_cmd[:, 1])

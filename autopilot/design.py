@@ -56,7 +56,7 @@ from autopilot.vehicle import VehicleParams
 
 log = logging.getLogger(__name__)
 
-LOOPS = ("rate", "attitude", "yaw", "altitude", "velocity")  #: keys of GainSet.margins
+LOOPS = ("rate", "attitude", "yaw", "altitude", "velocity", "velocity_wind_ff")  #: margins keys
 
 
 class DesignError(RuntimeError):
@@ -74,6 +74,10 @@ class DesignSpec:
     reserve_gm_db: float = 2.0  #: the search aims this much above min_gm_db
     outer_ratio: float = 4.0  #: outer-loop crossover = inner-loop bandwidth / outer_ratio
     integral_ratio: float = 10.0  #: PI zero at crossover / integral_ratio
+    #: the horizontal velocity loop's PI zero when the wind estimate is fed forward
+    #: (``vel_xy_wind_ff``): crossover / this. The integrator then only trims the
+    #: estimator's residual; docs/autopilot.md, "Two velocity integrators".
+    wind_ff_integral_ratio: float = 40.0
     derivative_ratios: tuple[float, ...] = (1.0, 2.0, 4.0)  #: candidate D zeros, × ωc
     yaw_ratio: float = 0.5  #: yaw crossover / roll-pitch crossover
     max_crossover_fraction: float = 0.25  #: crossover <= this × Nyquist (π/Ts)
@@ -91,6 +95,7 @@ class DesignSpec:
             "reserve_gm_db": self.reserve_gm_db >= 0,
             "outer_ratio": self.outer_ratio > 1,
             "integral_ratio": self.integral_ratio > 1,
+            "wind_ff_integral_ratio": self.wind_ff_integral_ratio > 1,
             "derivative_ratios": all(d > 0 for d in self.derivative_ratios),
             "yaw_ratio": 0 < self.yaw_ratio <= 1,
             "max_crossover_fraction": 0 < self.max_crossover_fraction < 1,
@@ -147,8 +152,13 @@ class GainSet:
     * ``angle_rp``, ``angle_yaw``: kp in (rad/s)/rad.
     * ``rate_rp``, ``rate_yaw``: kp in (rad/s²)/(rad/s), ki in (rad/s²)/rad,
       kd in (rad/s²)/(rad/s²), i_limit in rad/s².
-    * ``alt``: kp in (m/s)/m. ``vz`` and ``vel_xy``: kp in (m/s²)/(m/s), ki in
-      (m/s²)/m, i_limit in m/s².
+    * ``alt``: kp in (m/s)/m. ``vz``, ``vel_xy`` and ``vel_xy_wind_ff``: kp in
+      (m/s²)/(m/s), ki in (m/s²)/m, i_limit in m/s².
+
+    ``vel_xy_wind_ff`` is the horizontal velocity loop the cascade flies when it feeds a
+    wind estimate forward (crab compensation on): the same crossover with the PI zero
+    ``wind_ff_integral_ratio / integral_ratio`` times lower, its margins verified as
+    ``velocity_wind_ff``.
     """
 
     autopilot_hz: float
@@ -159,6 +169,7 @@ class GainSet:
     alt: PidGains
     vz: PidGains
     vel_xy: PidGains
+    vel_xy_wind_ff: PidGains
     margins: Mapping[
         str, Mapping[str, float]
     ]  #: loop -> {"gm_db", "gm_low_db", "pm_deg", "crossover_radps"}
@@ -174,7 +185,10 @@ class GainSet:
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON form; infinite margins become null."""
         fin = lambda x: float(x) if math.isfinite(x) else None
-        loops = ("angle_rp", "rate_rp", "angle_yaw", "rate_yaw", "alt", "vz", "vel_xy")
+        loops = (
+            "angle_rp", "rate_rp", "angle_yaw", "rate_yaw", "alt", "vz", "vel_xy",
+            "vel_xy_wind_ff",
+        )  # fmt: skip
         return {
             "autopilot_hz": self.autopilot_hz,
             "motor_tau_s": self.motor_tau_s,
@@ -520,13 +534,18 @@ def design_gains(
     att_ctrl = _ctrl(rp.ka, rp.kp, rp.ki, rp.kd, ts)
     bw_att = _bandwidth(*_axis_closed(p_axis, att_ctrl), _pad(p_axis.c_y, 2), ts)
     wc_v = bw_att / spec.outer_ratio
-    zi_v = wc_v / spec.integral_ratio
-    shape = _velocity_loop(p_vel, att_ctrl, 1.0, zi_v, g)
-    at_wc = _freq(
-        np.asarray(shape.A), np.asarray(shape.B), np.asarray(shape.C), 0.0, np.array([wc_v]), ts
-    )
-    kp_v = float(1.0 / abs(at_wc[0]))  # |L_v(ωc_v)| = 1
-    ki_v = kp_v * zi_v
+
+    def velocity_pi(integral_ratio: float) -> tuple[float, float]:
+        zi_v = wc_v / integral_ratio
+        shape = _velocity_loop(p_vel, att_ctrl, 1.0, zi_v, g)
+        at_wc = _freq(
+            np.asarray(shape.A), np.asarray(shape.B), np.asarray(shape.C), 0.0, np.array([wc_v]), ts
+        )
+        kp = float(1.0 / abs(at_wc[0]))  # |L_v(ωc_v)| = 1
+        return kp, kp * zi_v
+
+    kp_v, ki_v = velocity_pi(spec.integral_ratio)
+    kp_vf, ki_vf = velocity_pi(spec.wind_ff_integral_ratio)
 
     # verification of record with python-control
     omega = _omega_grid(ts, min(rp.wc, yw.wc, al.wc, wc_v) / 1000.0)
@@ -539,6 +558,7 @@ def design_gains(
         "yaw": _actuator_loop(p_axis, yaw_ctrl),
         "altitude": _actuator_loop(p_axis, alt_ctrl),
         "velocity": _velocity_loop(p_vel, att_ctrl, kp_v, ki_v, g),
+        "velocity_wind_ff": _velocity_loop(p_vel, att_ctrl, kp_vf, ki_vf, g),
     }
     margins = {name: _verified(name, loop, omega, spec) for name, loop in loops.items()}
 
@@ -563,6 +583,7 @@ def design_gains(
         alt=PidGains(kp=al.ka),
         vz=PidGains(kp=al.kp, ki=al.ki, i_limit=spec.vz_i_fraction * g),
         vel_xy=PidGains(kp=kp_v, ki=ki_v, i_limit=spec.vel_i_fraction * tilt_acc),
+        vel_xy_wind_ff=PidGains(kp=kp_vf, ki=ki_vf, i_limit=spec.vel_i_fraction * tilt_acc),
         # plain dicts (not MappingProxyType) so that a GainSet pickles to process pools
         margins={
             k: {
@@ -623,16 +644,24 @@ def predicted_altitude_step(
 
 
 def predicted_velocity_step(
-    vehicle: VehicleParams, gains: GainSet, step_mps: float, t_s: float | NDArray[np.float64]
+    vehicle: VehicleParams,
+    gains: GainSet,
+    step_mps: float,
+    t_s: float | NDArray[np.float64],
+    *,
+    wind_feedforward: bool = False,
 ) -> PredictedResponse:
     """Linear closed-loop horizontal-velocity response to a setpoint step (one axis).
 
     Small-angle model (a = g θ), no drag; see :func:`predicted_altitude_step` for ``t_s``.
+    ``wind_feedforward``: predict the loop the cascade flies when it feeds a wind estimate
+    forward (``gains.vel_xy_wind_ff``) instead of ``gains.vel_xy``.
     Returns ``t, v``: the velocity change, m/s.
     """
     ts = gains.dt_s
     g = vehicle.gravity_mps2
     p = _plant(vehicle.motor_tau_s, ts, gains.delay_periods, g)
     att = _ctrl(gains.angle_rp.kp, gains.rate_rp.kp, gains.rate_rp.ki, gains.rate_rp.kd, ts)
-    a, b, c = _velocity_closed(p, att, gains.vel_xy.kp, gains.vel_xy.ki, g)
+    vel = gains.vel_xy_wind_ff if wind_feedforward else gains.vel_xy
+    a, b, c = _velocity_closed(p, att, vel.kp, vel.ki, g)
     return _response(a, b, c, ts, step_mps, t_s, "velocity_mps")

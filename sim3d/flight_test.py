@@ -52,13 +52,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.cascade import Cascade, CascadeCommand, EstimatedState
+from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, EstimatedState
 from autopilot.design import (
     GainSet,
     design_gains,
     predicted_altitude_step,
     predicted_velocity_step,
 )
+from autopilot.vehicle import VehicleParams
 from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
 from chaoswarm.airframes import load_airframe
 from chaoswarm.errors import ScenarioError
@@ -100,6 +101,20 @@ BACK_TO_ZERO_S = 6.0
 _WIND_Q = 0.05
 _WIND_R = 1.0
 _WIND_MIN_AIRSPEED_MPS = 1.0
+
+
+def _predicted(
+    vehicle: VehicleParams, gains: GainSet, axis: str, step: float, t_s: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The linear model's response of the loop the flight test flies ("z" or "v").
+
+    The flight test flies the default cascade, which feeds its wind estimate forward when
+    crab compensation is on, so the horizontal loop is ``vel_xy_wind_ff`` then.
+    """
+    if axis == "z":
+        return predicted_altitude_step(vehicle, gains, step, t_s).y
+    feeds = CascadeConfig().crab_compensation
+    return predicted_velocity_step(vehicle, gains, step, t_s, wind_feedforward=feeds).y
 
 
 @functools.cache
@@ -528,8 +543,7 @@ def _evaluate(
 
     def predicted(start: float, end: float, axis: str, step: float) -> StepMetrics:
         t = np.arange(0.0, end - start, 1.0 / meta["autopilot_hz"])
-        fn = predicted_altitude_step if axis == "z" else predicted_velocity_step
-        return step_metrics(t, fn(vehicle, gains, step, t).y, step)
+        return step_metrics(t, _predicted(vehicle, gains, axis, step, t), step)
 
     hover_rms = hover_drift = hover_pow = None
     if done(sched.alt_small):
@@ -615,8 +629,7 @@ def plot_flight_test(result: FlightTestResult, path: Path, *, overwrite: bool = 
             y = tr.pos_m[sel, 2] if axis == "z" else tr.vel_mps[sel, 0]
             amp = step if step is not None else float(tr.speed_cmd_mps[sel][-1])
             ax.plot(t, y - y[0], label="PyBullet")
-            fn = predicted_altitude_step if axis == "z" else predicted_velocity_step
-            ax.plot(t, fn(vehicle, gains, amp, t).y, "--", label="linear model")
+            ax.plot(t, _predicted(vehicle, gains, axis, amp, t), "--", label="linear model")
             ax.axhline(amp, color="k", lw=0.5)
             if axis == "v":
                 tv, selv = _window(tr, ph["vel_small"], ph["vel_zero"])
@@ -624,7 +637,7 @@ def plot_flight_test(result: FlightTestResult, path: Path, *, overwrite: bool = 
                 ax.plot(tv, yv - yv[0], label="PyBullet, small step")
                 ax.plot(
                     tv,
-                    fn(vehicle, gains, float(tr.speed_cmd_mps[selv][-1]), tv).y,
+                    _predicted(vehicle, gains, "v", float(tr.speed_cmd_mps[selv][-1]), tv),
                     ":",
                     label="linear, small step",
                 )

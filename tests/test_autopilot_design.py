@@ -245,3 +245,22 @@ def test_from_airframe_reads_by_name() -> None:
     del fake.motor_tau_s
     with pytest.raises(VehicleParamsError, match="motor_tau_s"):
         VehicleParams.from_airframe(fake)
+
+
+@pytest.mark.parametrize("name", ["m300", "crazyflie", "octo50", "quad05"])
+def test_wind_feedforward_velocity_loop_has_the_lower_integral_zero(name: str) -> None:
+    """Same crossover, PI zero integral_ratio / wind_ff_integral_ratio times lower, verified."""
+    g, spec = gains_for(name), DesignSpec()
+    zero, zero_ff = g.vel_xy.ki / g.vel_xy.kp, g.vel_xy_wind_ff.ki / g.vel_xy_wind_ff.kp
+    assert zero / zero_ff == pytest.approx(spec.wind_ff_integral_ratio / spec.integral_ratio)
+    m, m_ff = g.margins["velocity"], g.margins["velocity_wind_ff"]
+    assert m_ff["crossover_radps"] == pytest.approx(m["crossover_radps"], rel=0.02)
+    assert m_ff["pm_deg"] >= 45.0 and m_ff["gm_db"] >= 6.0
+    assert m_ff["pm_deg"] > m["pm_deg"]  # less integral action: less phase lag at crossover
+    assert g.vel_xy_wind_ff.i_limit == g.vel_xy.i_limit
+    # the linear prediction uses the loop asked for: the ff loop's step has the smaller tail
+    t = np.arange(0.0, 30.0, g.dt_s)
+    y = predicted_velocity_step(HAND[name], g, 1.0, t).y
+    y_ff = predicted_velocity_step(HAND[name], g, 1.0, t, wind_feedforward=True).y
+    assert np.abs(y - y_ff).max() > 0.01
+    assert y[-1] == pytest.approx(1.0, abs=0.02) and y_ff[-1] == pytest.approx(1.0, abs=0.05)

@@ -499,3 +499,24 @@ def test_closed_loop_crosswind_with_estimator_holds_the_track() -> None:
         z0_m=10.0,
     )
     assert np.abs(off["pos"][:, 1]).max() > 4 * np.abs(on["pos"][:, 1]).max()
+
+
+@pytest.mark.parametrize(
+    ("crab", "wind", "feeds"), [(True, True, True), (True, False, False), (False, True, False)]
+)
+def test_the_wind_fed_forward_selects_the_trimming_velocity_integrator(
+    crab: bool, wind: bool, feeds: bool
+) -> None:
+    """Hovering on the setpoint with a stored integral: a_xy = ki · ∫e, and ki is
+    ``vel_xy_wind_ff``'s exactly when a wind estimate is fed forward (crab on, estimate given).
+    """
+    c = cascade("matrice300", CascadeConfig(crab_compensation=crab))
+    g = c.gains
+    est = level_state(1)
+    state = replace(c.initial_state(est), vel_integral_m=np.array([[2.0, -1.0, 0.0]]))
+    w = np.zeros((1, 2)) if wind else None  # zero wind: no drag feed-forward either way
+    out, nxt = c.step(state, est, hold(1), w, 1 / AUTOPILOT_HZ)
+    ki = (g.vel_xy_wind_ff if feeds else g.vel_xy).ki
+    np.testing.assert_allclose(out.accel_cmd_mps2[0, :2], ki * np.array([2.0, -1.0]), rtol=1e-12)
+    np.testing.assert_allclose(nxt.vel_integral_m[0, :2], [2.0, -1.0], rtol=1e-12)
+    assert g.vel_xy_wind_ff.ki < 0.3 * g.vel_xy.ki  # the two differ: the test can tell

@@ -34,7 +34,8 @@ def test_grid_path_does_not_load_pybullet() -> None:
         "s = load_scenario('scenarios/paper.toml')\n"
         "s = s.replace(mission=s.mission.__class__(duration_s=2.0))\n"
         "run_mission(s)\n"
-        "bad = [m for m in ('pybullet', 'sim3d', 'autopilot', 'control', 'filterpy') if m in sys.modules]\n"
+        "bad = [m for m in ('pybullet', 'sim3d', 'autopilot', 'control', 'filterpy', 'numba')"
+        " if m in sys.modules]\n"
         "assert not bad, bad\n"
     )
     proc = subprocess.run(
