@@ -95,7 +95,8 @@ class MissionResult:
     obstacles: tuple[tuple[float, float, float], ...]  #: (cx, cy, r)
     outline: tuple[tuple[tuple[float, float], ...], ...]  #: rings of Ω (outer first)
     series: dict[str, NDArray[np.float64]] = field(default_factory=dict)  #: plant series for plots
-    true_visits: NDArray[np.int32] | None = None  #: (ny, nx) ground-truth scan events (physics plant)
+    #: (ny, nx) ground-truth scan events (physics plant)
+    true_visits: NDArray[np.int32] | None = None
 
     def event_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}

@@ -13,11 +13,20 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.physics
-def test_compare_same_trials_on_both_plants(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_compare_same_trials_on_both_plants(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     scen = tmp_path / "c.toml"
-    scen.write_text((ROOT / "scenarios" / "sitl_wind.toml").read_text().replace("duration_s = 60.0", "duration_s = 6.0"))
+    scen.write_text(
+        (ROOT / "scenarios" / "sitl_wind.toml")
+        .read_text()
+        .replace("duration_s = 60.0", "duration_s = 6.0")
+    )
     out = tmp_path / "cmp"
-    assert main(["compare", str(scen), "--trials", "2", "--jobs", "1", "--out", str(out), "--json"]) == 0
+    assert (
+        main(["compare", str(scen), "--trials", "2", "--jobs", "1", "--out", str(out), "--json"])
+        == 0
+    )
     js = json.loads(capsys.readouterr().out)
     assert set(js) >= {"grid", "physics", "delta"}
     for plant in ("grid", "physics"):
@@ -32,7 +41,15 @@ def test_compare_same_trials_on_both_plants(tmp_path: Path, capsys: pytest.Captu
     p = (out / "physics" / "trials.csv").read_text().splitlines()
     hg, hp = g[0].split(","), p[0].split(",")
     for rg, rp in zip(g[1:], p[1:], strict=True):
-        a, b = dict(zip(hg, rg.split(","), strict=False)), dict(zip(hp, rp.split(","), strict=False))
-        assert (a["trial"], a["mode"], a["seed"], a["rho_o"]) == (b["trial"], b["mode"], b["seed"], b["rho_o"])
+        a, b = (
+            dict(zip(hg, rg.split(","), strict=False)),
+            dict(zip(hp, rp.split(","), strict=False)),
+        )
+        assert (a["trial"], a["mode"], a["seed"], a["rho_o"]) == (
+            b["trial"],
+            b["mode"],
+            b["seed"],
+            b["rho_o"],
+        )
     assert "true_coverage" in hp and "false_claimed" in hp
     assert (out / "coverage_vs_time.png").exists() and (out / "compare.md").exists()

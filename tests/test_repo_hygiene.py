@@ -52,3 +52,7 @@ def test_ruff_clean() -> None:
         [exe, "check", "."], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0, proc.stdout[-3000:]
+    fmt = subprocess.run(
+        [exe, "format", "--check", "."], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert fmt.returncode == 0, "ruff format would change:\n" + fmt.stdout[-3000:]

@@ -23,7 +23,13 @@ SWEEPS = sorted(p for p in CI.glob("*.toml") if "base" in tomllib.loads(p.read_t
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "chaoswarm", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "chaoswarm", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def test_smoke_set_is_complete() -> None:
@@ -60,7 +66,11 @@ def test_smoke_scenario(path: Path, tmp_path: Path) -> None:
     assert out["plant"] == s.mission.plant.value and out["mode"] == s.mission.mode.value
     lo, hi = _energy_band_wh(path)
     n_lost = sum(1 for f in s.faults if f.kind.value == "drone_loss")
-    assert lo * (1 - n_lost / s.n_drones) * 0.9 <= out["energy_wh"] <= hi, (lo, out["energy_wh"], hi)
+    assert lo * (1 - n_lost / s.n_drones) * 0.9 <= out["energy_wh"] <= hi, (
+        lo,
+        out["energy_wh"],
+        hi,
+    )
     if s.mission.plant.value == "physics":
         for k in ("true_coverage", "claimed_coverage", "false_claimed", "crashes", "rtf"):
             assert k in out
@@ -71,7 +81,9 @@ def test_smoke_scenario(path: Path, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)
 def test_smoke_sweep(path: Path, tmp_path: Path) -> None:
-    proc = _cli("sweep", str(path), "--out", str(tmp_path / "sw"), "--jobs", "1", "--json", cwd=tmp_path)
+    proc = _cli(
+        "sweep", str(path), "--out", str(tmp_path / "sw"), "--jobs", "1", "--json", cwd=tmp_path
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout)
     assert out["points"] == 2 and out["failed"] == 0
