@@ -7,6 +7,7 @@ Matrice-class drones, so the whole file stays well under a minute and a half.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,13 @@ from chaoswarm.errors import ScenarioError, SimulationFailure
 from chaoswarm.mission import run_mission
 from chaoswarm.plant import Commands, Plant
 from chaoswarm.result import MissionResult
-from chaoswarm.scenario import GnssConfig, GnssPreset, Scenario, scenario_from_dict
+from chaoswarm.scenario import (
+    GnssConfig,
+    GnssPreset,
+    Scenario,
+    load_scenario,
+    scenario_from_dict,
+)
 from chaoswarm.setup import prepare
 
 pytestmark = pytest.mark.physics
@@ -174,6 +181,50 @@ def test_crosswind_estimate_converges_and_crab_compensation_pays() -> None:
     # Steady flight (turns excluded): the wind's bias between command and ground track.
     assert on["track_error_samples"] > 100 and off["track_error_samples"] > 100
     assert on["track_error_deg"] < 0.5 * off["track_error_deg"], (on, off)
+
+
+def _replayed_track_errors(seed: int) -> tuple[float, float]:
+    """Steady track error (deg) of one 30-s sitl_wind mission, crab on and off.
+
+    Paired as bench/crab_replay.py pairs them: the mission flies closed loop with
+    compensation on, its commands are recorded, and the same commands are flown again
+    with compensation off (same seed: the same wind, GNSS and link draws).
+    """
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "sitl_wind.toml"
+    over = {"seed": seed, "mission.duration_s": 30.0}
+    on = load_scenario(path, {**over, "autopilot.crab_compensation": True})
+    off = load_scenario(path, {**over, "autopilot.crab_compensation": False})
+    log: list[Commands] = []
+    original = PhysicsPlant.step
+
+    def recording(self: Any, commands: Commands, dt_s: float) -> Any:
+        log.append(commands)
+        return original(self, commands, dt_s)
+
+    PhysicsPlant.step = recording
+    try:
+        r_on = run_mission(on)
+    finally:
+        PhysicsPlant.step = original
+    plant = PhysicsPlant.from_setup(prepare(off, seed))
+    try:
+        for c in log:
+            plant.step(c, on.mission.tick_s)
+        m_off = plant.extra_metrics()
+    finally:
+        plant.close()
+    assert r_on.extra["track_error_samples"] > 10 and m_off["track_error_samples"] > 10
+    return r_on.extra["track_error_deg"], m_off["track_error_deg"]
+
+
+def test_crab_compensation_pays_under_the_engines_own_commands() -> None:
+    """With the trimming integrator (vel_xy_wind_ff) compensation lowers the steady track
+    error under the chaotic engine too, not only on held legs (docs/sitl.md: 10 of 10
+    seeds at 60 s); here seeds 0-4 at 30 s, every one of them."""
+    pairs = [_replayed_track_errors(seed) for seed in range(5)]
+    for on, off in pairs:
+        assert on < off, pairs
+    assert np.mean([off - on for on, off in pairs]) > 0.4, pairs
 
 
 def test_drone_loss_stops_that_drone_and_the_others_fly_on() -> None:
