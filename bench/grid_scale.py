@@ -38,10 +38,10 @@ import subprocess
 import sys
 import time
 import tracemalloc
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from _timing import method_timers
 
 ROOT = Path(__file__).resolve().parents[1]
 CELL_M = 5.0
@@ -88,39 +88,21 @@ def run_point(n_drones: int, side_cells: int, duration_s: float, seed: int = 0) 
     from chaoswarm.mission import run_mission
     from chaoswarm.setup import prepare
 
-    acc: dict[str, float] = defaultdict(float)
-    saved = []
-
-    def wrap(cls, name, label):
-        f = getattr(cls, name)
-        saved.append((cls, name, f))
-
-        def w(*a, **k):
-            t0 = time.perf_counter()
-            r = f(*a, **k)
-            acc[label] += time.perf_counter() - t0
-            return r
-
-        setattr(cls, name, w)
-
     scenario = _scenario(n_drones, side_cells, duration_s)
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     setup = _spread(prepare(scenario, seed), seed)
     setup_s = time.perf_counter() - t0
-    wrap(en.ChaoticEngine, "step", "engine")
-    wrap(an.TerritoryAnalyser, "profile", "analyser")
-    wrap(an.TerritoryAnalyser, "__init__", "analyser_init")
-    wrap(co.AdaptiveController, "update", "controller")
-    wrap(te.CoverageGrid, "mark", "mark")
-    wrap(gp.GridPlant, "step", "plant")
-    try:
+    with method_timers() as (wrap, acc):
+        wrap(en.ChaoticEngine, "step", "engine")
+        wrap(an.TerritoryAnalyser, "profile", "analyser")
+        wrap(an.TerritoryAnalyser, "__init__", "analyser_init")
+        wrap(co.AdaptiveController, "update", "controller")
+        wrap(te.CoverageGrid, "mark", "mark")
+        wrap(gp.GridPlant, "step", "plant")
         t0 = time.perf_counter()
         r = run_mission(scenario, setup=setup)
         wall_s = time.perf_counter() - t0
-    finally:
-        for cls, name, f in saved:
-            setattr(cls, name, f)
     ticks = len(r.time_s) - 1
     per = {k: acc[k] / ticks * 1e6 for k in ("engine", "analyser", "controller", "mark", "plant")}
     return {

@@ -23,10 +23,10 @@ import os
 import platform
 import statistics
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from _timing import method_timers
 
 from chaoswarm.mission import run_mission
 from chaoswarm.scenario import load_scenario
@@ -71,34 +71,16 @@ def breakdown(scenario, runs: int) -> dict[str, float]:
     import chaoswarm.grid_plant as gp
     import chaoswarm.territory as te
 
-    acc: dict[str, float] = defaultdict(float)
-    saved = []
-
-    def wrap(cls, name, label):
-        f = getattr(cls, name)
-        saved.append((cls, name, f))
-
-        def w(*a, **k):
-            t0 = time.perf_counter()
-            r = f(*a, **k)
-            acc[label] += time.perf_counter() - t0
-            return r
-
-        setattr(cls, name, w)
-
-    wrap(en.ChaoticEngine, "step", "engine_step_us")
-    wrap(gp.GridPlant, "step", "plant_step_us")
-    wrap(gp.GridPlant, "truth", "plant_truth_us")
-    wrap(te.CoverageGrid, "mark", "mark_us")
-    wrap(an.TerritoryAnalyser, "profile", "analyser_profile_us")
-    try:
+    with method_timers() as (wrap, acc):
+        wrap(en.ChaoticEngine, "step", "engine_step_us")
+        wrap(gp.GridPlant, "step", "plant_step_us")
+        wrap(gp.GridPlant, "truth", "plant_truth_us")
+        wrap(te.CoverageGrid, "mark", "mark_us")
+        wrap(an.TerritoryAnalyser, "profile", "analyser_profile_us")
         n_ticks = 0
         for _ in range(runs):
             r = run_mission(scenario)
             n_ticks += len(r.time_s) - 1
-    finally:
-        for cls, name, f in saved:
-            setattr(cls, name, f)
     return {k: round(v / n_ticks * 1e6, 1) for k, v in sorted(acc.items())}
 
 
