@@ -296,6 +296,10 @@ class AutopilotConfig:
     #: keep the drones inside Ω (and out of holes) by capping the approach speed to the
     #: boundary, with a margin of 2 m + 3σ of the navigation error; see docs/sitl.md
     geofence: bool = True
+    #: onboard drone-drone collision prevention: cap the approach speed toward each other
+    #: drone (its relayed telemetry, a moving disc) to the braking speed; off by default so
+    #: existing results stay; see docs/sitl.md
+    neighbour_guard: bool = False
 
 
 @dataclass(frozen=True, slots=True)

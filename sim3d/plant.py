@@ -83,6 +83,19 @@ Choices (also in docs/sitl.md):
   is pulled back. The obstacle guard acts after it (a touch is a crash, a breach of the
   margin is not). ``geofence=False`` turns it off; ``geofence_steps`` counts its
   interventions and ``max_outside_m`` is the largest true excursion outside Ω.
+* **Neighbour guard** (opt-in, ``autopilot.neighbour_guard``). The engine separates the
+  drones on the grid's terms (SAFE_DISTANCE at the 10 Hz tick, instant turns); a physical
+  pair closing at up to 24 m/s cannot follow its last-moment push. Each drone treats every
+  other flying drone as a moving disc of radius span_i/2 + span_j/2 +
+  :data:`NEIGHBOUR_MARGIN_M` + 3√2 ``nav_sigma_m`` and caps its velocity *relative* to it
+  with the obstacle guard's braking law (:meth:`PhysicsPlant._neighbour_guard`). What a
+  drone knows of the others is the swarm's shared telemetry, relayed by the ground station
+  in every command packet (the newest nav reports it holds: one downlink and one uplink
+  hop, their latency and loss), extrapolated to now with the reported velocity; its own
+  position and velocity are its navigation solution. It acts after the fence and before
+  the obstacle guard (whose perfect range sensor has the last word); armed per tick only
+  when some pair can meet (:meth:`PhysicsPlant._arm_neighbours`);
+  ``neighbour_guard_steps`` counts its interventions.
 * **Failures.** A non-finite state (a NaN from a model) raises
   :class:`chaoswarm.errors.SimulationFailure` with the reason; an inverted or runaway
   drone is out like a crash, and crashes (ground impact, obstacle, collision) take the
@@ -144,6 +157,7 @@ __all__ = [
     "BARO_SIGMA_M",
     "GEOFENCE_MARGIN_M",
     "HEADING_MIN_SPEED_MPS",
+    "NEIGHBOUR_MARGIN_M",
     "TRACK_MIN_SPEED_MPS",
     "TRACK_TRANSIENT_S",
     "BoundarySegments",
@@ -174,6 +188,9 @@ GUARD_BRAKE_FRACTION = 0.5  #: guard: braking uses this share of g·tan(max_tilt
 GEOFENCE_MARGIN_M = 2.0  #: geofence: stop this far inside Ω (+ 3σ of the nav error)
 GEOFENCE_RETURN_S = 2.0  #: geofence: inside the margin, pull back at (depth / this), ...
 GEOFENCE_RETURN_MAX_MPS = 2.0  #: ... at most this fast
+NEIGHBOUR_MARGIN_M = 3.0  #: neighbour guard: air kept between two airframes (+ 3√2 σ_nav)
+NEIGHBOUR_ARM_SLACK_M = 5.0  #: neighbour guard arming: slack for telemetry age (+ 6√2 σ_nav)
+NEIGHBOUR_STALE_S = 1.0  #: neighbour guard: arm every tick while a relayed report is older
 SPAWN_CLEARANCE_M = 1.0  #: spawn points closer than span/2 + this to a disc are moved out
 SPAWN_SEPARATION_M = 5.0  #: spawn points closer than this to another drone's are moved apart
 _UP, _DOWN = 0, 1  #: link directions (the LINK stream's first index)
@@ -822,6 +839,9 @@ class PhysicsPlant:
         Run the onboard geofence (:func:`geofence_velocity` on Ω's outline and holes, see
         :meth:`_fence`). On by default; off shows how far the engine's commands carry a
         physical drone out of Ω.
+    neighbour_guard
+        Run the onboard neighbour guard (drone-drone collision prevention on the relayed
+        telemetry, see :meth:`_neighbour_guard`). Off by default (opt-in).
 
     Raises
     ------
@@ -833,7 +853,12 @@ class PhysicsPlant:
     name = "physics"
 
     def __init__(
-        self, setup: MissionSetup, *, obstacle_guard: bool = True, geofence: bool = True
+        self,
+        setup: MissionSetup,
+        *,
+        obstacle_guard: bool = True,
+        geofence: bool = True,
+        neighbour_guard: bool = False,
     ) -> None:
         sc = setup.scenario
         pc = sc.physics
@@ -968,6 +993,23 @@ class PhysicsPlant:
         self.nav_sigma_m = float(self.gnss_params.total_sigma_m)
         #: the fence runs on the nav solution, so its margin covers 3σ of the nav error
         self.fence_margin_m = GEOFENCE_MARGIN_M + 3.0 * self.nav_sigma_m
+        # Neighbour guard: (n, n) disc radius of drone j as drone i's centre sees it; both
+        # positions are nav solutions, so 3σ of their difference (√2 σ per axis) is added.
+        self.neighbour_guard = bool(neighbour_guard)
+        self._nbr_r = (
+            half_span[:, None]
+            + half_span[None, :]
+            + NEIGHBOUR_MARGIN_M
+            + 3.0 * math.sqrt(2.0) * self.nav_sigma_m
+        )
+        self._nbr_rows = self._nbr_r.tolist()
+        self._nbr_hits = np.zeros(n, dtype=np.int64)  # autopilot steps it changed a command
+        self._nbr_armed = False
+        self._rep_t = np.zeros(n)  # telemetry time of each drone's newest usable report
+        #: per drone: the neighbour reports it last received (t, xy, v_en, live), or None
+        self._peer_view: list[
+            tuple[list[float], list[list[float]], list[list[float]], list[bool]] | None
+        ] = [None] * n
         self._gnss = GnssReceiver(self.gnss_params, n, rng_for(seed, Stream.GNSS))
         self._baro_rng = rng_for(seed, Stream.GNSS, 1)
         # Baro noise drawn a second of autopilot steps at a time: the Generator fills a
@@ -1047,6 +1089,8 @@ class PhysicsPlant:
         self._rep_vel = np.zeros((n, 2))
         self._rep_heading = np.array(setup.start_heading_rad, dtype=np.float64).copy()
         self._obs = self._observation(np.ones(n, dtype=bool))
+        if self.neighbour_guard:  # the pre-flight reports, on the ground link before take-off
+            self._peer_view = [self._relay_snapshot()] * n
 
         # --- per-tick log for metrics and series (see _log_tick) ------------------------
         self._wall_s = 0.0
@@ -1061,18 +1105,27 @@ class PhysicsPlant:
         *,
         obstacle_guard: bool | None = None,
         geofence: bool | None = None,
+        neighbour_guard: bool | None = None,
     ) -> PhysicsPlant:
         """The plant for ``setup`` (the ``chaoswarm.plants`` entry point calls this).
 
         ``obstacle_guard`` defaults to the scenario's ``autopilot.obstacle_guard``,
-        ``geofence`` to ``autopilot.geofence`` if the scenario schema has it, else True.
+        ``geofence`` to ``autopilot.geofence`` if the scenario schema has it, else True,
+        ``neighbour_guard`` to ``autopilot.neighbour_guard`` (else False).
         """
         ac = setup.scenario.autopilot
         if obstacle_guard is None:
             obstacle_guard = ac.obstacle_guard
         if geofence is None:
             geofence = bool(getattr(ac, "geofence", True))
-        return cls(setup, obstacle_guard=obstacle_guard, geofence=geofence)
+        if neighbour_guard is None:
+            neighbour_guard = bool(getattr(ac, "neighbour_guard", False))
+        return cls(
+            setup,
+            obstacle_guard=obstacle_guard,
+            geofence=geofence,
+            neighbour_guard=neighbour_guard,
+        )
 
     @property
     def n_drones(self) -> int:
@@ -1122,6 +1175,8 @@ class PhysicsPlant:
         k_end = k0 + n_steps
         self._uplink_send(k0, commands)  # mission tick: the engine's commands go up
         self._arm_guard(dt_s)
+        if self.neighbour_guard:
+            self._arm_neighbours(dt_s)
         ap_every, swarm, faults = self._ap_every, self._swarm, self._fault_steps
         k = k0
         while k < k_end:
@@ -1219,7 +1274,12 @@ class PhysicsPlant:
             if len(line):
                 got = line.pop_ready(k)
                 if got:
-                    self._cmd_track[i], self._cmd_speed[i], self._cmd_alt[i] = got[-1]
+                    if self.neighbour_guard:  # the packet also relays the others' telemetry
+                        pkt = got[-1]
+                        self._cmd_track[i], self._cmd_speed[i], self._cmd_alt[i] = pkt[:3]
+                        self._peer_view[i] = pkt[3]
+                    else:
+                        self._cmd_track[i], self._cmd_speed[i], self._cmd_alt[i] = got[-1]
                     self._deliveries[i].append(k)
         # Onboard navigation: the last fix propagated by the IMU (lag-free), baro z.
         nav_pos, nav_vel = self._nav_horizontal(k)
@@ -1252,6 +1312,10 @@ class PhysicsPlant:
                 np.maximum(self._max_outside_m, out, out=self._max_outside_m)
             if self.geofence:
                 track, speed = self._fence(nav_pos[:, :2], nav_vel[:, :2], track, speed)
+        # The neighbour guard acts before the obstacle guard: its view of the others is
+        # relayed telemetry (late, GNSS errors), the obstacle guard's range sensor is exact.
+        if self._nbr_armed:
+            track, speed = self._neighbour_guard(k, nav_pos, nav_vel, track, speed)
         # The obstacle guard acts last: where a disc comes closer to the outline than the
         # two margins together there is no command satisfying both, and a touch is a crash
         # while a breach of the fence's margin is not.
@@ -1475,6 +1539,149 @@ class PhysicsPlant:
         reach = v * (1.25 * dt_s + GUARD_REACTION_S) + v * v / (2.0 * self._guard_a)
         self._guard_armed = bool((gap <= reach[:, None]).any())
 
+    # -- neighbour guard (opt-in) --------------------------------------------------------
+    def _relay_snapshot(
+        self,
+    ) -> tuple[list[float], list[list[float]], list[list[float]], list[bool]]:
+        """The ground station's newest reports of every drone, as a command packet relays them.
+
+        (t of each report, s; its position (x, y), m; its velocity (v_e, v_n), m/s;
+        whether the drone is flying), as Python lists: the neighbour guard's plain-Python
+        scan reads them, and one snapshot is shared by the packets of one tick (read only).
+        """
+        return (
+            self._rep_t.tolist(),
+            self._rep_pos.tolist(),
+            self._rep_vel.tolist(),
+            self._obs.active.tolist(),
+        )
+
+    def _neighbour_guard(
+        self,
+        k: int,
+        nav_pos: NDArray[np.float64],
+        nav_vel: NDArray[np.float64],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Onboard drone-drone collision prevention: each other drone is a moving disc.
+
+        Drone i sees drone j where j's newest relayed report (position q_j and velocity
+        w_j at report time t_j) puts it now, q_j + w_j (t − t_j), and itself at its
+        navigation solution p_i, v_i. With u the unit vector from i toward j, the gap
+        g = |q_j − p_i| − R_ij (R_ij = span_i/2 + span_j/2 + :data:`NEIGHBOUR_MARGIN_M` +
+        3√2 ``nav_sigma_m``) and V = :func:`braking_speed_mps` (g, a_i, t_r) (the obstacle
+        guard's budget and reaction time), the *relative* approach is capped:
+        (v_cmd − w_j) · u ≤ V, i.e. :func:`cap_approach` with the limit V + w_j · u on the
+        drone's own velocity (brake first on v_i, which in the relative frame is the same
+        rule). Each drone caps the whole relative approach, as if the other held its course
+        (a moving obstacle): when both act, the pair brakes with twice the budget assumed,
+        and the velocity loop's lag damps the overlap of their corrections.
+
+        A pair is skipped when g exceeds the stopping distance from |v_i|max + |w_j|
+        (:func:`_stop_bound_m`): then V + w_j · u > |v_i|max and the cap provably cannot
+        bind. ``nav_pos``/``nav_vel``: (n, 3) navigation solution, m and m/s;
+        ``track``/``speed``: (n,) the command so far. Returns the (track, speed) to fly;
+        counts the steps it changed a command (``neighbour_guard_steps``).
+        """
+        t = k * self._dt
+        n = self._n
+        vel_cmd = _heading_velocity(track, speed)
+        vc = vel_cmd.tolist()
+        vn = nav_vel[:, :2].tolist()
+        p = nav_pos[:, :2].tolist()
+        flying = (self._swarm.status == int(DroneStatus.FLYING)).tolist()
+        a_l = self._guard_rows[3]
+        tr2 = GUARD_REACTION_S * GUARD_REACTION_S
+        drone: list[int] = []
+        ux: list[float] = []
+        uy: list[float] = []
+        v_allow: list[float] = []
+        for i in range(n):
+            view = self._peer_view[i]
+            if not flying[i] or view is None:
+                continue
+            t_rep, q, w, live = view
+            px, py = p[i]
+            f = max(math.hypot(*vc[i]), math.hypot(*vn[i]))
+            a_i = a_l[i]
+            for j in range(n):
+                if j == i or not live[j]:
+                    continue
+                age = t - t_rep[j]
+                wx, wy = w[j]
+                rx = q[j][0] + wx * age - px  # drone i -> where it believes drone j is
+                ry = q[j][1] + wy * age - py
+                d = math.hypot(rx, ry)
+                gap = d - self._nbr_rows[i][j]
+                if gap > _stop_bound_m(f + math.hypot(wx, wy), a_i, GUARD_REACTION_S):
+                    continue
+                inv = 1.0 / max(d, 1e-9)
+                ex, ey = rx * inv, ry * inv
+                va = a_i * (math.sqrt(tr2 + 2.0 * max(gap, 0.0) / a_i) - GUARD_REACTION_S)
+                drone.append(i)
+                ux.append(ex)
+                uy.append(ey)
+                v_allow.append(va + ex * wx + ey * wy)  # relative cap on the own velocity
+        if not drone:
+            return track, speed
+        capped = _cap_pairs(drone, ux, uy, v_allow, vc, vn)
+        if capped is None:  # two neighbours capping one drone (or a NaN): the dense form
+            m = len(drone)
+            toward = np.zeros((n, m, 2))
+            allow = np.full((n, m), np.inf)
+            cols = np.arange(m)
+            toward[drone, cols, 0] = ux
+            toward[drone, cols, 1] = uy
+            allow[drone, cols] = v_allow
+            v, hit = cap_approach(vel_cmd, toward, allow, nav_vel[:, :2])
+            if not hit.any():
+                return track, speed
+            self._nbr_hits += hit
+            return _track_speed(v, hit, track, speed)
+        if not capped:
+            return track, speed
+        new_track, new_speed, hit = _capped_track_speed(capped, track, speed)
+        self._nbr_hits += hit
+        return new_track, new_speed
+
+    def _arm_neighbours(self, dt_s: float) -> None:
+        """Arm the neighbour guard for this tick only if some pair of drones could meet.
+
+        Bound, per pair of flying drones: the sum of the fastest commands each can fly
+        during the tick (as :meth:`_arm_guard`), for the whole tick, then its stopping
+        distance with the smaller braking budget; the pair's true distance beyond its disc
+        radius is compared with that plus :data:`NEIGHBOUR_ARM_SLACK_M` + 6√2 σ_nav (how far
+        the onboard view, nav solutions and extrapolated reports, can be from the truth).
+        While some drone's relayed report of another is older than
+        :data:`NEIGHBOUR_STALE_S` (lost packets, a GNSS dropout) the guard is armed anyway.
+        """
+        self._nbr_armed = False
+        fly = np.flatnonzero(self._swarm.status == int(DroneStatus.FLYING)).tolist()
+        if len(fly) < 2:
+            return
+        t = self._k * self._dt
+        for i in fly:
+            view = self._peer_view[i]
+            if view is not None and any(
+                t - view[0][j] > NEIGHBOUR_STALE_S and view[3][j] for j in fly if j != i
+            ):
+                self._nbr_armed = True
+                return
+        v = np.minimum(np.maximum(self._fly_speed, self._recent_speed.max(axis=0)), self._v_top)
+        v_l, a_l = v.tolist(), self._guard_rows[3]
+        self._read(self._k)
+        pos = self._pos[:, :2].tolist()
+        slack = NEIGHBOUR_ARM_SLACK_M + 6.0 * math.sqrt(2.0) * self.nav_sigma_m
+        for ii, i in enumerate(fly):
+            for j in fly[ii + 1 :]:
+                w = v_l[i] + v_l[j]
+                reach = w * (1.25 * dt_s + GUARD_REACTION_S) + w * w / (2.0 * min(a_l[i], a_l[j]))
+                d = math.hypot(pos[i][0] - pos[j][0], pos[i][1] - pos[j][1])
+                if d - max(self._nbr_rows[i][j], self._nbr_rows[j][i]) <= reach + slack:
+                    self._nbr_armed = True
+                    return
+
     def _spawn_apart(
         self,
         xy: NDArray[np.float64],
@@ -1569,6 +1776,14 @@ class PhysicsPlant:
         recent[1:] = recent[:-1]  # numpy buffers the overlapping copy
         recent[0] = spd
         alive = self._swarm.alive
+        if self.neighbour_guard:  # every command packet relays the swarm's telemetry
+            snap = self._relay_snapshot()
+            for i, (h, s, a) in enumerate(
+                zip(hdg.tolist(), spd.tolist(), alt.tolist(), strict=True)
+            ):
+                if alive[i]:
+                    self._uplink[i].push(k, (h, s, a, snap))
+            return
         for i, (h, s, a) in enumerate(zip(hdg.tolist(), spd.tolist(), alt.tolist(), strict=True)):
             if alive[i]:
                 self._uplink[i].push(k, (h, s, a))
@@ -1607,6 +1822,7 @@ class PhysicsPlant:
                         continue
                     self._rep_pos[i] = (x, y)
                     self._rep_vel[i] = (ve, vn)
+                    self._rep_t[i] = _t
                     arrived[i] = True
         return arrived
 
@@ -1793,6 +2009,7 @@ class PhysicsPlant:
             "downlink_no_fix": int(self._n_no_fix),
             "guard_steps": int(self._guard_hits.sum()),
             "geofence_steps": int(self._fence_hits.sum()),
+            "neighbour_guard_steps": int(self._nbr_hits.sum()),
             "geofence_margin_m": float(self.fence_margin_m),
             "max_outside_m": float(self._max_outside_m.max()),
             "reporting_fraction": float(rep.sum() / n_alive) if n_alive else 0.0,
