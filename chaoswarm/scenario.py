@@ -297,9 +297,9 @@ class AutopilotConfig:
     #: boundary, with a margin of 2 m + 3σ of the navigation error; see docs/sitl.md
     geofence: bool = True
     #: onboard drone-drone collision prevention: cap the approach speed toward each other
-    #: drone (its relayed telemetry, a moving disc) to the braking speed; off by default so
-    #: existing results stay; see docs/sitl.md
-    neighbour_guard: bool = False
+    #: drone (its relayed telemetry, a moving disc) to the braking speed; on by default like
+    #: the other guards (false: the engine's separation alone, as in the paper); docs/sitl.md
+    neighbour_guard: bool = True
 
 
 @dataclass(frozen=True, slots=True)

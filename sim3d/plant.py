@@ -83,7 +83,7 @@ Choices (also in docs/sitl.md):
   is pulled back. The obstacle guard acts after it (a touch is a crash, a breach of the
   margin is not). ``geofence=False`` turns it off; ``geofence_steps`` counts its
   interventions and ``max_outside_m`` is the largest true excursion outside Ω.
-* **Neighbour guard** (opt-in, ``autopilot.neighbour_guard``). The engine separates the
+* **Neighbour guard** (on by default; ``autopilot.neighbour_guard``). The engine separates the
   drones on the grid's terms (SAFE_DISTANCE at the 10 Hz tick, instant turns); a physical
   pair closing at up to 24 m/s cannot follow its last-moment push. Each drone treats every
   other flying drone as a moving disc of radius span_i/2 + span_j/2 +
@@ -841,7 +841,8 @@ class PhysicsPlant:
         physical drone out of Ω.
     neighbour_guard
         Run the onboard neighbour guard (drone-drone collision prevention on the relayed
-        telemetry, see :meth:`_neighbour_guard`). Off by default (opt-in).
+        telemetry, see :meth:`_neighbour_guard`). On by default, like the other guards;
+        off leaves separation to the engine alone, as in the paper.
 
     Raises
     ------
@@ -858,7 +859,7 @@ class PhysicsPlant:
         *,
         obstacle_guard: bool = True,
         geofence: bool = True,
-        neighbour_guard: bool = False,
+        neighbour_guard: bool = True,
     ) -> None:
         sc = setup.scenario
         pc = sc.physics
@@ -1111,7 +1112,7 @@ class PhysicsPlant:
 
         ``obstacle_guard`` defaults to the scenario's ``autopilot.obstacle_guard``,
         ``geofence`` to ``autopilot.geofence`` if the scenario schema has it, else True,
-        ``neighbour_guard`` to ``autopilot.neighbour_guard`` (else False).
+        ``neighbour_guard`` to ``autopilot.neighbour_guard`` (else True).
         """
         ac = setup.scenario.autopilot
         if obstacle_guard is None:
@@ -1119,7 +1120,7 @@ class PhysicsPlant:
         if geofence is None:
             geofence = bool(getattr(ac, "geofence", True))
         if neighbour_guard is None:
-            neighbour_guard = bool(getattr(ac, "neighbour_guard", False))
+            neighbour_guard = bool(getattr(ac, "neighbour_guard", True))
         return cls(
             setup,
             obstacle_guard=obstacle_guard,

@@ -120,12 +120,12 @@ def test_parallel_neighbour_30_m_away_is_not_slowed(env: dict[str, Any]) -> None
     assert d_on > 29.0
 
 
-def test_the_key_is_off_by_default_and_reaches_the_plant() -> None:
+def test_the_key_is_on_by_default_and_reaches_the_plant() -> None:
     sc = load_scenario(SCENARIOS / "sitl_calm.toml")
-    assert sc.autopilot.neighbour_guard is False
-    on = scenario_from_dict(_raw(IDEAL, guard=True))
-    assert on.autopilot.neighbour_guard is True
-    for scenario, want in ((sc, False), (on, True)):
+    assert sc.autopilot.neighbour_guard is True
+    off = scenario_from_dict(_raw(IDEAL, guard=False))
+    assert off.autopilot.neighbour_guard is False
+    for scenario, want in ((sc, True), (off, False)):
         plant = sp.PhysicsPlant.from_setup(prepare(scenario))
         try:
             assert plant.neighbour_guard is want
