@@ -255,8 +255,7 @@ def _pi_step(
     dt_s: float,
 ) -> tuple[NDArray, NDArray]:
     """PI output with the integral already advanced by this step's error; (out, candidate)."""
-    ki_arr = np.asarray(ki, dtype=np.float64)
-    bound = np.where(ki_arr > 0, np.asarray(i_limit) / np.where(ki_arr > 0, ki_arr, 1.0), 0.0)
+    bound = _i_bound(ki, i_limit)
     cand = np.clip(integral + err * dt_s, -bound, bound)  # anti-windup 1: clamp
     return kp * err + ki * cand, cand
 
@@ -387,6 +386,13 @@ class Cascade:
         w[:, 0] = self.vehicle.weight_n
         return self.mixer.mix(w).rotor_speed_radps
 
+    def _check_period(self, dt_s: float) -> None:
+        """The gains hold for the period they were designed for only."""
+        if abs(dt_s * self.gains.autopilot_hz - 1.0) > 1e-6:
+            raise ValueError(
+                f"dt_s = {dt_s!r}: the gains were designed for {self.gains.autopilot_hz:g} Hz"
+            )
+
     def _feeds_wind(self, wind_est_mps: NDArray[np.float64] | None) -> bool:
         """Whether this step feeds a wind estimate forward, and so flies ``vel_xy_wind_ff``.
 
@@ -441,10 +447,7 @@ class Cascade:
           acos is flat);
         * the mixer's saturation stages run only for a drone whose wrench is unreachable.
         """
-        if abs(dt_s * self.gains.autopilot_hz - 1.0) > 1e-6:
-            raise ValueError(
-                f"dt_s = {dt_s!r}: the gains were designed for {self.gains.autopilot_hz:g} Hz"
-            )
+        self._check_period(dt_s)
         k = self._k
         f64 = np.float64
         pos = np.ascontiguousarray(est.pos_m, dtype=f64)
@@ -521,33 +524,12 @@ class Cascade:
         dt_s: float,
     ) -> tuple[CascadeOutput, CascadeState]:
         """The reference form of :meth:`step`: the equations as written in
-        docs/autopilot.md, one expression per line. :meth:`step` computes exactly the same
-        numbers with about a third of the numpy calls; tests/test_cascade.py checks that
-        the two agree on random states and commands (including saturated ones).
-
-        Parameters
-        ----------
-        state
-            Integrators from the previous step (:meth:`initial_state` at start).
-        est
-            Estimated state (n drones).
-        cmd
-            Ground-track heading, ground speed, altitude (n,).
-        wind_est_mps
-            (n, 2) wind estimate (east, north), m/s, or None (taken as zero).
-        dt_s
-            Control period, s; must equal 1 / gains.autopilot_hz (the gains are designed
-            for that period).
-
-        Returns
-        -------
-        (CascadeOutput, CascadeState)
-            Rotor speed commands with diagnostics, and the next state.
+        docs/autopilot.md, one numpy expression per line; parameters and returns as
+        :meth:`step`. :meth:`step` computes the same numbers in a compiled per-drone kernel;
+        tests/test_fast_paths.py checks that the two agree on random states and commands
+        (including saturated ones).
         """
-        if abs(dt_s * self.gains.autopilot_hz - 1.0) > 1e-6:
-            raise ValueError(
-                f"dt_s = {dt_s!r}: the gains were designed for {self.gains.autopilot_hz:g} Hz"
-            )
+        self._check_period(dt_s)
         v, g_set, cfg = self.vehicle, self.gains, self.config
         n = est.n
         m, grav = v.mass_kg, v.gravity_mps2
