@@ -115,20 +115,25 @@ def mix_one(
     a = 1.0
     s = 1.0
     if not reachable:
+        # The roll/pitch part of ω² per rotor, u_rp = B[:, 1:3] τ_xy, and ρ = u_rp / b_t
+        # (b_t = B[:, 0], ω² per newton of pure thrust), once for the stages below.
+        u_rp = np.empty(k)
+        rho = np.empty(k)
+        for i in range(k):
+            u_rp[i] = w[1] * inverse[i, 1] + w[2] * inverse[i, 2]
+            rho[i] = u_rp[i] / inverse[i, 0]
         # Stage 1: the largest roll/pitch scale a in [0, 1] for which some thrust fits.
         a = math.inf
         for i in range(k):
-            rho_i = (w[1] * inverse[i, 1] + w[2] * inverse[i, 2]) / inverse[i, 0]
             for j in range(k):
-                rho_j = (w[1] * inverse[j, 1] + w[2] * inverse[j, 2]) / inverse[j, 0]
-                d = rho_j - rho_i
+                d = rho[j] - rho[i]
                 if d > 0.0:
                     a = min(a, room[i, j] / d)
         a = min(max(a, 0.0), 1.0)
         t_lo = -math.inf
         t_hi = math.inf
         for i in range(k):
-            a_rho = a * ((w[1] * inverse[i, 1] + w[2] * inverse[i, 2]) / inverse[i, 0])
+            a_rho = a * rho[i]
             t_lo = max(t_lo, lo / inverse[i, 0] - a_rho)
             t_hi = min(t_hi, hi / inverse[i, 0] - a_rho)
         t_hi = max(t_hi, t_lo)  # a = 0 and still infeasible: the lowest thrust that fits most
@@ -136,7 +141,7 @@ def mix_one(
         # Stage 2: the largest yaw scale s in [0, 1] keeping every rotor within [lo, hi].
         s = math.inf
         for i in range(k):
-            base = thrust * inverse[i, 0] + a * (w[1] * inverse[i, 1] + w[2] * inverse[i, 2])
+            base = thrust * inverse[i, 0] + a * u_rp[i]
             u[i] = base
             u_yaw = w[3] * inverse[i, 3]
             if u_yaw > 0.0:
