@@ -53,7 +53,7 @@ from chaoswarm.rng import Stream, rng_for
 from sim3d.flight_test import designed_gains
 from sim3d.gnss import GnssReceiver
 from sim3d.gnss import preset as gnss_preset
-from sim3d.multirotor import MultirotorSwarm
+from sim3d.multirotor import MultirotorSwarm, load_body
 from sim3d.vehicle_adapter import vehicle_params
 from sim3d.wind import ConstantWind, make_wind
 from sim3d.world import World, check_rates
@@ -216,22 +216,9 @@ def bare_pybullet(n: int, model: str, seconds: float) -> dict[str, Any]:
         cid = world.cid
         ids = []
         for xyz in _start_positions(n):
-            b = p.loadURDF(
-                str(af.urdf_path),
-                basePosition=xyz.tolist(),
-                flags=p.URDF_USE_INERTIA_FROM_FILE,
-                physicsClientId=cid,
-            )
-            # Same body settings as MultirotorSwarm, and the same motion (east at the
-            # full stack's speed): a resting body would be cheaper for Bullet.
-            p.changeDynamics(
-                b,
-                -1,
-                linearDamping=0.0,
-                angularDamping=0.0,
-                activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
-                physicsClientId=cid,
-            )
+            # The swarm's own body settings, and the same motion (east at the full
+            # stack's speed): a resting body would be cheaper for Bullet.
+            b = load_body(cid, af, xyz)
             p.resetBaseVelocity(b, [SPEED_MPS, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
             ids.append(b)
         force = [0.0, 0.0, af.mass_kg * world.gravity_mps2]

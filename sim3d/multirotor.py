@@ -64,6 +64,7 @@ __all__ = [
     "OutReason",
     "SwarmState",
     "ground_effect_factor",
+    "load_body",
     "quat_to_rotmat",
     "yaw_from_quat",
 ]
@@ -203,6 +204,35 @@ def yaw_from_quat(q_xyzw: ArrayLike) -> NDArray[np.float64]:
     q = np.asarray(q_xyzw, dtype=np.float64)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def load_body(cid: int, airframe: Airframe, pos_m: ArrayLike, yaw_rad: float = 0.0) -> int:
+    """Load one multirotor body from its URDF into client ``cid``; returns the body id.
+
+    ``pos_m`` (3,) world position, m; ``yaw_rad`` heading (ENU, 0 = east). The body
+    settings every drone (and the throughput bench's bare loop) must share are made here.
+    """
+    b = p.loadURDF(
+        str(airframe.urdf_path),
+        basePosition=np.asarray(pos_m, dtype=np.float64).tolist(),
+        baseOrientation=p.getQuaternionFromEuler([0.0, 0.0, float(yaw_rad)]),
+        flags=p.URDF_USE_INERTIA_FROM_FILE,
+        physicsClientId=cid,
+    )
+    # PyBullet damps every body by default (0.04) and clamps multibody velocities at
+    # 100 (m/s, rad/s): the drag model is ours alone, and the divergence check, not a
+    # silent clamp, must see a runaway state. A drone in trim is at rest for Bullet,
+    # which would put it to sleep; a drone must always respond to its rotors.
+    p.changeDynamics(
+        b,
+        -1,
+        linearDamping=0.0,
+        angularDamping=0.0,
+        maxJointVelocity=_MAX_BODY_VELOCITY,
+        activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
+        physicsClientId=cid,
+    )
+    return b
 
 
 def ground_effect_factor(
@@ -558,27 +588,7 @@ class MultirotorSwarm:
         cid = self._cid
         ids = []
         for i, af in enumerate(afs):
-            q = p.getQuaternionFromEuler([0.0, 0.0, float(yaw0[i])])
-            b = p.loadURDF(
-                str(af.urdf_path),
-                basePosition=pos0[i].tolist(),
-                baseOrientation=q,
-                flags=p.URDF_USE_INERTIA_FROM_FILE,
-                physicsClientId=cid,
-            )
-            # PyBullet damps every body by default (0.04) and clamps multibody velocities at
-            # 100 (m/s, rad/s): the drag model is ours alone, and the divergence check, not a
-            # silent clamp, must see a runaway state. A drone in trim is at rest for Bullet,
-            # which would put it to sleep; a drone must always respond to its rotors.
-            p.changeDynamics(
-                b,
-                -1,
-                linearDamping=0.0,
-                angularDamping=0.0,
-                maxJointVelocity=_MAX_BODY_VELOCITY,
-                activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
-                physicsClientId=cid,
-            )
+            b = load_body(cid, af, pos0[i], float(yaw0[i]))
             ids.append(b)
         self.body_ids: tuple[int, ...] = tuple(ids)
         self._drone_of_body = {b: i for i, b in enumerate(ids)}
