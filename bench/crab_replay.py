@@ -33,44 +33,14 @@ import numpy as np
 from scipy import stats
 from tqdm import tqdm
 
-from chaoswarm.mission import run_mission
-from chaoswarm.plant import Commands
 from chaoswarm.scenario import load_scenario
-from chaoswarm.setup import prepare
+from sim3d.replay import record_mission, replay
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("track_error_deg", "track_error_all_deg", "wind_estimate_error_mps", "crashes")
 
 
-def _record(scenario: Any) -> tuple[list[tuple[Commands, float]], dict[str, float]]:
-    """Fly the mission closed loop, recording every command the plant receives."""
-    import sim3d.plant as sp  # the physics plant, as the CLI reaches it
-
-    log: list[tuple[Commands, float]] = []
-    original = sp.PhysicsPlant.step
-
-    def recording(self: Any, commands: Commands, dt_s: float) -> Any:
-        log.append((commands, dt_s))
-        return original(self, commands, dt_s)
-
-    sp.PhysicsPlant.step = recording  # type: ignore[method-assign]
-    try:
-        result = run_mission(scenario)
-    finally:
-        sp.PhysicsPlant.step = original  # type: ignore[method-assign]
-    return log, {k: float(result.extra[k]) for k in KEYS}
-
-
-def _replay(scenario: Any, seed: int, log: list[tuple[Commands, float]]) -> dict[str, float]:
-    from sim3d.plant import PhysicsPlant
-
-    plant = PhysicsPlant.from_setup(prepare(scenario, seed))
-    try:
-        for commands, dt_s in log:
-            plant.step(commands, dt_s)
-        extra = plant.extra_metrics()
-    finally:
-        plant.close()
+def _pick(extra: dict[str, Any]) -> dict[str, float]:
     return {k: float(extra[k]) for k in KEYS}
 
 
@@ -107,13 +77,13 @@ def main(argv: list[str] | None = None) -> int:
         over = {"seed": seed, "mission.duration_s": args.duration_s}
         on_scn = load_scenario(args.scenario, {**over, "autopilot.crab_compensation": True})
         off_scn = load_scenario(args.scenario, {**over, "autopilot.crab_compensation": False})
-        log, closed = _record(on_scn)
+        result, log = record_mission(on_scn)
         rows.append(
             {
                 "seed": seed,
-                "closed_loop_on": closed,
-                "replay_on": _replay(on_scn, seed, log),
-                "replay_off": _replay(off_scn, seed, log),
+                "closed_loop_on": _pick(result.extra),
+                "replay_on": _pick(replay(on_scn, log)),
+                "replay_off": _pick(replay(off_scn, log)),
             }
         )
     out: dict[str, Any] = {

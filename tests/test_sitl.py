@@ -33,6 +33,8 @@ from chaoswarm.setup import prepare
 pytestmark = pytest.mark.physics
 
 sim3d_plant = pytest.importorskip("sim3d.plant")
+sim3d_replay = pytest.importorskip("sim3d.replay")
+record_mission, replay = sim3d_replay.record_mission, sim3d_replay.replay
 PhysicsPlant = sim3d_plant.PhysicsPlant
 BoundarySegments = sim3d_plant.BoundarySegments
 geofence_velocity = sim3d_plant.geofence_velocity
@@ -194,27 +196,19 @@ def _replayed_track_errors(seed: int) -> tuple[float, float, int]:
     over = {"seed": seed, "mission.duration_s": 60.0}
     on = load_scenario(path, {**over, "autopilot.crab_compensation": True})
     off = load_scenario(path, {**over, "autopilot.crab_compensation": False})
-    log: list[Commands] = []
-    original = PhysicsPlant.step
-
-    def recording(self: Any, commands: Commands, dt_s: float) -> Any:
-        log.append(commands)
-        return original(self, commands, dt_s)
-
-    PhysicsPlant.step = recording
-    try:
-        r_on = run_mission(on)
-    finally:
-        PhysicsPlant.step = original
-    plant = PhysicsPlant.from_setup(prepare(off, seed))
-    try:
-        for c in log:
-            plant.step(c, on.mission.tick_s)
-        m_off = plant.extra_metrics()
-    finally:
-        plant.close()
+    r_on, log = record_mission(on)
+    m_off = replay(off, log)
     samples = min(r_on.extra["track_error_samples"], m_off["track_error_samples"])
     return r_on.extra["track_error_deg"], m_off["track_error_deg"], int(samples)
+
+
+def test_recording_a_grid_mission_is_a_clear_error() -> None:
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+    grid = load_scenario(path, {"mission.duration_s": 1.0})
+    with pytest.raises(ValueError, match="did not fly the physics plant"):
+        record_mission(grid)
+    assert PhysicsPlant.step is sim3d_plant.PhysicsPlant.step  # the wrapper is gone again
+    assert PhysicsPlant.step.__name__ == "step"
 
 
 def test_crab_compensation_pays_under_the_engines_own_commands() -> None:
