@@ -201,7 +201,7 @@ class EstimatedState:
 
 @dataclass(frozen=True, slots=True, eq=False)  # holds arrays: == would be ambiguous
 class CascadeCommand:
-    """One tick of swarm commands (the fields of chaoswarm.plant.Commands, renamed)."""
+    """One tick of swarm commands (the fields of chaoswarm.core.plant.Commands, renamed)."""
 
     track_rad: NDArray[np.float64]  #: (n,) desired ground-track heading, ENU math angle
     ground_speed_mps: NDArray[np.float64]  #: (n,) desired ground speed

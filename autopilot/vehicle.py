@@ -1,7 +1,7 @@
 """What the autopilot needs to know about an airframe, and nothing more.
 
 :class:`VehicleParams` is the autopilot's own view of a multirotor. It is deliberately
-independent of :mod:`chaoswarm.airframes` (the autopilot package must not import
+independent of :mod:`chaoswarm.core.airframes` (the autopilot package must not import
 chaoswarm); :mod:`sim3d` builds it from an ``Airframe`` with
 :meth:`VehicleParams.from_airframe`, which reads attributes *by name* (duck typing), so
 no import is needed in either direction.
@@ -20,13 +20,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-G_MPS2 = 9.80665  #: standard gravity, the same value as chaoswarm.airframes.G_MPS2
+G_MPS2 = 9.80665  #: standard gravity, the same value as chaoswarm.core.airframes.G_MPS2
 
 
 class VehicleParamsError(ValueError):
     """A :class:`VehicleParams` field is invalid; the message names the field.
 
-    The autopilot cannot import ``chaoswarm.errors.ScenarioError``; callers that load
+    The autopilot cannot import ``chaoswarm.core.errors.ScenarioError``; callers that load
     airframes from user files may re-raise this as a ScenarioError using ``key``,
     ``value`` and ``allowed``.
     """
@@ -185,7 +185,7 @@ class VehicleParams:
     def from_airframe(cls, airframe: Any) -> VehicleParams:
         """Build from any object exposing the airframe-contract attribute names.
 
-        ``chaoswarm.airframes.Airframe`` qualifies; attributes are read by name, so this
+        ``chaoswarm.core.airframes.Airframe`` qualifies; attributes are read by name, so this
         module does not import chaoswarm. Missing drag coefficients default to 0.
 
         Raises

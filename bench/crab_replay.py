@@ -33,8 +33,8 @@ import numpy as np
 from scipy import stats
 from tqdm import tqdm
 
-from chaoswarm.scenario import load_scenario
-from sim3d.replay import record_mission, replay
+from chaoswarm.mission.replay import record_mission, replay
+from chaoswarm.mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("track_error_deg", "track_error_all_deg", "wind_estimate_error_mps", "crashes")

@@ -27,12 +27,12 @@ import time
 
 import numpy as np
 
-from chaoswarm.clusters import label_clusters
-from chaoswarm.engine import ChaoticEngine, EngineConstants
-from chaoswarm.fleet import Fleet
-from chaoswarm.params import BASELINE
-from chaoswarm.plant import Observation
-from chaoswarm.territory import CoverageGrid, Territory
+from chaoswarm.algorithm.clusters import label_clusters
+from chaoswarm.algorithm.engine import ChaoticEngine, EngineConstants
+from chaoswarm.algorithm.params import BASELINE
+from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.fleet import Fleet
+from chaoswarm.core.plant import Observation
 
 CELL_M = 5.0
 DT_S = 0.1

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from chaoswarm.executor import ResultStore, fingerprint_of, run_tasks
+from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, run_tasks
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,7 +4,7 @@
     python bench/experiment_speed.py --trials 10     # smoke test
     python bench/experiment_speed.py --cli           # also time the CLI command (plots on)
 
-Runs :func:`chaoswarm.experiment.run_experiment` three times on the same work, each into
+Runs :func:`chaoswarm.evaluation.experiment.run_experiment` three times on the same work, each into
 a fresh temporary directory with ``plots=False``:
 
 * ``serial_s``: ``jobs=1`` (in this process);
@@ -47,11 +47,6 @@ ROOT = Path(__file__).resolve().parents[1]
 def _import_stack(_: int = 0) -> float:
     """Worker warm-up: import what a trial needs; returns the import time, s."""
     t0 = time.perf_counter()
-    import chaoswarm.analyser
-    import chaoswarm.engine
-    import chaoswarm.experiment
-    import chaoswarm.grid_plant
-    import chaoswarm.mission  # noqa: F401
 
     return time.perf_counter() - t0
 
@@ -94,8 +89,8 @@ def _stable(summary: dict) -> str:
 
 
 def timed(label: str, **kw) -> tuple[float, str, float]:
-    from chaoswarm.experiment import run_experiment
-    from chaoswarm.scenario import load_scenario
+    from chaoswarm.evaluation.experiment import run_experiment
+    from chaoswarm.mission.scenario import load_scenario
 
     scenario = load_scenario(kw.pop("scenario"))
     load = os.getloadavg()[0]

@@ -4,7 +4,7 @@
     python bench/grid_scale.py --quick         # small sizes, short missions (smoke test)
     python bench/grid_scale.py --one --drones 100 --side 1000 --duration-s 60   # one point
 
-Every point is a real adaptive mission (:func:`chaoswarm.mission.run_mission`, grid plant)
+Every point is a real adaptive mission (:func:`chaoswarm.mission.loop.run_mission`, grid plant)
 on a square territory of ``side × side`` cells of 5 m with the paper's random obstacles
 (3 discs, 3–30 % of the area), drones starting uniformly at random on free cells (so the
 neighbour queries see a spread swarm, not one launch pad), 40 m scan width, 12 m/s. The
@@ -48,7 +48,7 @@ CELL_M = 5.0
 
 
 def _scenario(n_drones: int, side_cells: int, duration_s: float):
-    from chaoswarm.scenario import load_scenario
+    from chaoswarm.mission.scenario import load_scenario
 
     side_m = side_cells * CELL_M
     return load_scenario(
@@ -67,7 +67,7 @@ def _scenario(n_drones: int, side_cells: int, duration_s: float):
 
 def _spread(setup, seed: int):
     """The setup with drones at uniformly random free cell centres, random headings."""
-    from chaoswarm.territory import CoverageGrid
+    from chaoswarm.algorithm.territory import CoverageGrid
 
     grid = CoverageGrid(setup.territory, CELL_M, setup.fleet.n)
     rng = np.random.default_rng(seed)
@@ -80,13 +80,13 @@ def _spread(setup, seed: int):
 
 def run_point(n_drones: int, side_cells: int, duration_s: float, seed: int = 0) -> dict:
     """One mission; per-tick costs of its parts (in this process)."""
-    import chaoswarm.analyser as an
-    import chaoswarm.controller as co
-    import chaoswarm.engine as en
-    import chaoswarm.grid_plant as gp
-    import chaoswarm.territory as te
-    from chaoswarm.mission import run_mission
-    from chaoswarm.setup import prepare
+    import chaoswarm.algorithm.analyser as an
+    import chaoswarm.algorithm.controller as co
+    import chaoswarm.algorithm.engine as en
+    import chaoswarm.algorithm.territory as te
+    import chaoswarm.plants.grid as gp
+    from chaoswarm.mission.draw import prepare
+    from chaoswarm.mission.loop import run_mission
 
     scenario = _scenario(n_drones, side_cells, duration_s)
     load0 = os.getloadavg()[0]

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 from _timing import method_timers
 
-from chaoswarm.mission import run_mission
-from chaoswarm.scenario import load_scenario
+from chaoswarm.mission.loop import run_mission
+from chaoswarm.mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,10 +66,10 @@ def pin_to_one_core() -> int | None:
 
 def breakdown(scenario, runs: int) -> dict[str, float]:
     """Mean µs per tick inside the engine, plant, marking and analyser (wrapped methods)."""
-    import chaoswarm.analyser as an
-    import chaoswarm.engine as en
-    import chaoswarm.grid_plant as gp
-    import chaoswarm.territory as te
+    import chaoswarm.algorithm.analyser as an
+    import chaoswarm.algorithm.engine as en
+    import chaoswarm.algorithm.territory as te
+    import chaoswarm.plants.grid as gp
 
     with method_timers() as (wrap, acc):
         wrap(en.ChaoticEngine, "step", "engine_step_us")

@@ -48,8 +48,8 @@ import pybullet as p
 
 from autopilot.cascade import Cascade, CascadeCommand, EstimatedState
 from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
-from chaoswarm.airframes import load_airframe
-from chaoswarm.rng import Stream, rng_for
+from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.rng import Stream, rng_for
 from sim3d.flight_test import designed_gains
 from sim3d.gnss import GnssReceiver
 from sim3d.gnss import preset as gnss_preset

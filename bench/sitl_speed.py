@@ -47,8 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
 
-    from chaoswarm.mission import run_mission
-    from chaoswarm.scenario import load_scenario
+    from chaoswarm.mission.loop import run_mission
+    from chaoswarm.mission.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     # Warm-up: imports (python-control, scipy, pybullet) and the cached gain design.

@@ -5,7 +5,7 @@ time on the 2-core machine, and the time per run inside the sweep is within 10% 
 run flown alone. Both sides are measured in this one run:
 
 * ``alone_s``: the mean wall time of a sample of the sweep's runs, each flown alone in this
-  process through :func:`chaoswarm.experiment.run_trial` (no executor, no store);
+  process through :func:`chaoswarm.evaluation.experiment.run_trial` (no executor, no store);
 * ``per_run_in_sweep_s``: sweep wall time × workers / runs, i.e. the worker-seconds the
   sweep spent per run (pool start-up, pickling and row writing included).
 
@@ -33,8 +33,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
-    from chaoswarm.experiment import run_trial
-    from chaoswarm.sweep import build_points, load_sweep, run_sweep, sweep_tasks
+    from chaoswarm.evaluation.experiment import run_trial
+    from chaoswarm.evaluation.sweep import build_points, load_sweep, run_sweep, sweep_tasks
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

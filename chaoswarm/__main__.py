@@ -1,5 +1,5 @@
 """``python -m chaoswarm`` runs the CLI."""
 
-from chaoswarm.cli import main
+from chaoswarm.app.cli import main
 
 raise SystemExit(main())

@@ -1,5 +1,5 @@
 """PyBullet co-simulation: world, multirotor bodies, wind fields, GNSS, links and the physics plant.
 
-Implements :class:`chaoswarm.plant.Plant`; the CLI reaches it through the
+Implements :class:`chaoswarm.core.plant.Plant`; the CLI reaches it through the
 ``chaoswarm.plants`` entry point, so the grid-only path never imports pybullet.
 """

@@ -2,7 +2,7 @@
 
 The CLI reaches these functions by name (so the grid-only path never imports pybullet);
 they validate their inputs, return plain JSON-able dicts (finite numbers or None) and
-never print. Bad input raises :class:`chaoswarm.errors.ScenarioError`.
+never print. Bad input raises :class:`chaoswarm.core.errors.ScenarioError`.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from chaoswarm.airframes import load_airframe
-from chaoswarm.errors import ScenarioError
+from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.errors import ScenarioError
 
 __all__ = ["airframe_command", "flight_test_command"]
 

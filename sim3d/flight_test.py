@@ -61,9 +61,9 @@ from autopilot.design import (
 )
 from autopilot.vehicle import VehicleParams
 from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
-from chaoswarm.airframes import load_airframe
-from chaoswarm.errors import ScenarioError
-from chaoswarm.rng import Stream, rng_for
+from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import Stream, rng_for
 
 from .gnss import GnssReceiver
 from .gnss import preset as gnss_preset
@@ -364,7 +364,7 @@ def flight_test(
     Parameters
     ----------
     model
-        Airframe name (``chaoswarm.airframes.available_airframes()``).
+        Airframe name (``chaoswarm.core.airframes.available_airframes()``).
     wind_mps, wind_from_deg
         Constant wind speed (m/s, >= 0) and the compass bearing it blows FROM (degrees).
     duration_s
@@ -383,7 +383,7 @@ def flight_test(
     out_dir
         If given, save ``flight_test_<model>.png``: the responses against the linear model.
     overwrite
-        Replace an existing PNG (otherwise :class:`chaoswarm.io.ResultExistsError`).
+        Replace an existing PNG (otherwise :class:`chaoswarm.core.files.ResultExistsError`).
 
     Returns
     -------
@@ -602,7 +602,7 @@ def plot_flight_test(result: FlightTestResult, path: Path, *, overwrite: bool = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from chaoswarm.io import save_figure_atomic
+    from chaoswarm.core.files import save_figure_atomic
 
     tr = result.trace
     if tr is None:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from chaoswarm.errors import ScenarioError
+from chaoswarm.core.errors import ScenarioError
 
 __all__ = [
     "CEP_PER_SIGMA",

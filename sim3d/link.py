@@ -26,7 +26,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from chaoswarm.errors import ScenarioError
+from chaoswarm.core.errors import ScenarioError
 
 __all__ = ["DelayLine", "Link", "Ordering"]
 

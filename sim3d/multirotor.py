@@ -48,12 +48,12 @@ import pybullet as p
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from chaoswarm.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
 
 from .world import World
 
 if TYPE_CHECKING:
-    from chaoswarm.airframes import Airframe
+    from chaoswarm.core.airframes import Airframe
 
 __all__ = [
     "CrashEvent",
@@ -114,7 +114,7 @@ class FailurePolicy(StrEnum):
     """What a divergence / non-finite value does."""
 
     MARK = "mark"  #: that drone is out with the reason; the others fly on
-    RAISE = "raise"  #: raise :class:`chaoswarm.errors.SimulationFailure` with the reason
+    RAISE = "raise"  #: raise :class:`chaoswarm.core.errors.SimulationFailure` with the reason
 
 
 _FAILURES = frozenset({OutReason.NON_FINITE, OutReason.DIVERGED, OutReason.INVERTED})
@@ -431,7 +431,7 @@ class MultirotorSwarm:
     world
         The world whose client the bodies live in. :meth:`step` advances it.
     airframes
-        One :class:`chaoswarm.airframes.Airframe` per drone, length n.
+        One :class:`chaoswarm.core.airframes.Airframe` per drone, length n.
     start_pos_m
         (n, 3) initial centre-of-mass positions, ENU, m.
     start_yaw_rad

@@ -1,6 +1,6 @@
 """The physics plant: the paper's swarm flying PyBullet multirotors (software in the loop).
 
-:class:`PhysicsPlant` implements :class:`chaoswarm.plant.Plant`; the mission reaches it by
+:class:`PhysicsPlant` implements :class:`chaoswarm.core.plant.Plant`; the mission reaches it by
 the ``chaoswarm.plants`` entry point ``physics`` and never imports it by name. One
 :meth:`PhysicsPlant.step` is one mission tick (``mission.tick_s``); inside it runs the
 multi-rate loop of the vehicles, written out in one place (:meth:`PhysicsPlant.step`):
@@ -26,8 +26,8 @@ on the first physics step at or after j / rate_hz).
 
 Choices (also in docs/sitl.md):
 
-* **Spawn.** Drones start airborne at ``setup.altitude_m`` over ``setup.start_pos_m``,
-  heading ``setup.start_heading_rad``, at rest, rotors at hover speed: the mission is the
+* **Spawn.** Drones start airborne at ``spec.altitude_m`` over ``spec.start_pos_m``,
+  heading ``spec.start_heading_rad``, at rest, rotors at hover speed: the mission is the
   survey leg, not the take-off. Points closer than :data:`SPAWN_SEPARATION_M` to another
   drone's (the grid can give two drones one cell) are moved apart; points too close to a
   disc move out of it.
@@ -97,7 +97,7 @@ Choices (also in docs/sitl.md):
   when some pair can meet (:meth:`PhysicsPlant._arm_neighbours`);
   ``neighbour_guard_steps`` counts its interventions.
 * **Failures.** A non-finite state (a NaN from a model) raises
-  :class:`chaoswarm.errors.SimulationFailure` with the reason; an inverted or runaway
+  :class:`chaoswarm.core.errors.SimulationFailure` with the reason; an inverted or runaway
   drone is out like a crash, and crashes (ground impact, obstacle, collision) take the
   drone out as events while the rest fly on.
 
@@ -136,13 +136,11 @@ from autopilot.cascade import (
     EstimatedState,
 )
 from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
-from chaoswarm.airframes import G_MPS2, load_airframe
-from chaoswarm.errors import ScenarioError, SimulationFailure
-from chaoswarm.plant import Commands, Observation, Truth
-from chaoswarm.result import Event
-from chaoswarm.rng import Stream, rng_for
-from chaoswarm.scenario import FaultKind, GnssConfig
-from chaoswarm.setup import MissionSetup
+from chaoswarm.core.airframes import G_MPS2, load_airframe
+from chaoswarm.core.config import FaultKind, GnssConfig
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec, Truth
+from chaoswarm.core.rng import Stream, rng_for
 
 from .flight_test import designed_gains
 from .gnss import GnssParams, GnssReceiver
@@ -824,12 +822,12 @@ class _TruthHistory:
 class PhysicsPlant:
     """n PyBullet multirotors flying the swarm's commands through links, GNSS and wind.
 
-    Build with :meth:`from_setup`. See the module docstring for the loop and the choices.
+    Build with :meth:`from_spec`. See the module docstring for the loop and the choices.
 
     Parameters
     ----------
-    setup
-        The mission set-up: territory (obstacles become cylinders), fleet (airframes,
+    spec
+        The mission's plant spec: territory (obstacles become cylinders), fleet (airframes,
         battery), launch positions and headings, altitude, and the scenario's
         ``[physics]``, ``[wind]``, ``[gnss]``, ``[link]``, ``[autopilot]`` and ``[[faults]]``.
     obstacle_guard
@@ -855,19 +853,19 @@ class PhysicsPlant:
 
     def __init__(
         self,
-        setup: MissionSetup,
+        spec: PlantSpec,
         *,
         obstacle_guard: bool = True,
         geofence: bool = True,
         neighbour_guard: bool = True,
     ) -> None:
-        sc = setup.scenario
+        sc = spec
         pc = sc.physics
-        fleet = setup.fleet
+        fleet = spec.fleet
         n = fleet.n
-        seed = int(setup.seed)
+        seed = int(spec.seed)
         (self._ap_every,) = check_rates(pc.physics_hz, pc.autopilot_hz)
-        self._setup = setup
+        self._spec = spec
         self._n = n
         self.physics_hz = int(pc.physics_hz)
         self.autopilot_hz = int(pc.autopilot_hz)
@@ -879,7 +877,7 @@ class PhysicsPlant:
         # --- world and bodies ------------------------------------------------------------
         self._world = World(
             self.physics_hz,
-            obstacles=setup.territory.obstacles,
+            obstacles=spec.area.obstacles,
             obstacle_height_m=pc.obstacle_height_m,
         )
         airframes = [load_airframe(m) for m in fleet.model]
@@ -889,20 +887,20 @@ class PhysicsPlant:
                 for af in airframes
             ]
         )
-        obstacles = setup.territory.obstacles
+        obstacles = spec.area.obstacles
         self._obs_c = np.asarray(obstacles.center_m, dtype=np.float64).reshape(-1, 2)
         # contiguous (m,) centre coordinates for the guard's hot loop
         self._obs_cx = np.ascontiguousarray(self._obs_c[:, 0])
         self._obs_cy = np.ascontiguousarray(self._obs_c[:, 1])
         self._obs_r = np.asarray(obstacles.radius_m, dtype=np.float64).reshape(-1)
-        self._segments = BoundarySegments.from_polygon(setup.territory.polygon)
+        self._segments = BoundarySegments.from_polygon(spec.area.polygon)
         start_xy = self._spawn_apart(
-            np.asarray(setup.start_pos_m, dtype=np.float64),
-            np.asarray(setup.start_heading_rad, dtype=np.float64).reshape(-1),
+            np.asarray(spec.start_pos_m, dtype=np.float64),
+            np.asarray(spec.start_heading_rad, dtype=np.float64).reshape(-1),
             half_span,
         )
         start_xy = self._spawn_clear(start_xy, half_span)
-        start = np.column_stack([start_xy, np.full(n, float(setup.altitude_m))])
+        start = np.column_stack([start_xy, np.full(n, float(spec.altitude_m))])
         self.obstacle_guard = bool(obstacle_guard)
         # Guard: the disc as the airframe's centre sees it, and each drone's braking budget.
         self._guard_r = self._obs_r[None, :] + half_span[:, None] + GUARD_MARGIN_M  # (n, m)
@@ -925,7 +923,7 @@ class PhysicsPlant:
         self._max_outside_m = np.zeros(n)  # largest true excursion outside Ω per drone
         self._v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
         lc = sc.link
-        in_air = math.ceil((lc.latency_s + lc.jitter_s) / sc.mission.tick_s + 1e-9) + 1
+        in_air = math.ceil((lc.latency_s + lc.jitter_s) / sc.tick_s + 1e-9) + 1
         self._recent_speed = np.zeros((in_air, n))  # speeds of the last commands sent, m/s
         self._groups: list[_Group] = []
         models = list(dict.fromkeys(fleet.model))
@@ -959,7 +957,7 @@ class PhysicsPlant:
             self._world,
             airframes,
             start,
-            start_yaw_rad=setup.start_heading_rad,
+            start_yaw_rad=spec.start_heading_rad,
             battery_wh=fleet.battery_wh,
             initial_rotor_speed_radps=w_hover,
             ground_effect=pc.ground_effect,
@@ -981,7 +979,7 @@ class PhysicsPlant:
             gust_amplitude_mps=wc.gust_amplitude_mps,
             gust_length_m=wc.gust_length_m,
             gust_start_s=wc.gust_start_s,
-            altitude_m=float(setup.altitude_m),
+            altitude_m=float(spec.altitude_m),
             airspeed_mps=wc.turbulence_airspeed_mps,
             dt_s=self._dt_ap,
             shear_exponent=wc.shear_exponent if wc.shear_exponent > 0 else None,
@@ -1045,9 +1043,9 @@ class PhysicsPlant:
         self._downlink = [
             DelayLine(link, self._dt, rng_for(seed, Stream.LINK, _DOWN, i)) for i in range(n)
         ]
-        self._cmd_track = np.array(setup.start_heading_rad, dtype=np.float64).copy()
+        self._cmd_track = np.array(spec.start_heading_rad, dtype=np.float64).copy()
         self._cmd_speed = np.zeros(n)
-        self._cmd_alt = np.full(n, float(setup.altitude_m))
+        self._cmd_alt = np.full(n, float(spec.altitude_m))
         self._deliveries: list[list[int]] = [[] for _ in range(n)]  # physics steps
         self._fly_track, self._fly_speed = self._cmd_track, self._cmd_speed  # after the guard
 
@@ -1088,7 +1086,7 @@ class PhysicsPlant:
         # The pre-flight fix, taken on the ground link before the mission starts.
         self._rep_pos = self._nav_horizontal(0)[0][:, :2].copy()
         self._rep_vel = np.zeros((n, 2))
-        self._rep_heading = np.array(setup.start_heading_rad, dtype=np.float64).copy()
+        self._rep_heading = np.array(spec.start_heading_rad, dtype=np.float64).copy()
         self._obs = self._observation(np.ones(n, dtype=bool))
         if self.neighbour_guard:  # the pre-flight reports, on the ground link before take-off
             self._peer_view = [self._relay_snapshot()] * n
@@ -1100,21 +1098,21 @@ class PhysicsPlant:
 
     # -- construction --------------------------------------------------------------------
     @classmethod
-    def from_setup(
+    def from_spec(
         cls,
-        setup: MissionSetup,
+        spec: PlantSpec,
         *,
         obstacle_guard: bool | None = None,
         geofence: bool | None = None,
         neighbour_guard: bool | None = None,
     ) -> PhysicsPlant:
-        """The plant for ``setup`` (the ``chaoswarm.plants`` entry point calls this).
+        """The plant for ``spec`` (the ``chaoswarm.plants`` entry point calls this).
 
         ``obstacle_guard`` defaults to the scenario's ``autopilot.obstacle_guard``,
         ``geofence`` to ``autopilot.geofence`` if the scenario schema has it, else True,
         ``neighbour_guard`` to ``autopilot.neighbour_guard`` (else True).
         """
-        ac = setup.scenario.autopilot
+        ac = spec.autopilot
         if obstacle_guard is None:
             obstacle_guard = ac.obstacle_guard
         if geofence is None:
@@ -1122,7 +1120,7 @@ class PhysicsPlant:
         if neighbour_guard is None:
             neighbour_guard = bool(getattr(ac, "neighbour_guard", True))
         return cls(
-            setup,
+            spec,
             obstacle_guard=obstacle_guard,
             geofence=geofence,
             neighbour_guard=neighbour_guard,
@@ -1954,6 +1952,11 @@ class PhysicsPlant:
             self._swarm.status == int(DroneStatus.FLYING),
         )
 
+    @property
+    def observes_truth(self) -> bool:
+        """The swarm sees GNSS fixes through a lossy link, not the truth."""
+        return False
+
     def drain_events(self) -> list[Event]:
         """Crashes, injected faults and empty batteries since the last call."""
         out, self._events = self._events, []
@@ -1975,7 +1978,7 @@ class PhysicsPlant:
         dn_sent = sum(line.n_pushed for line in self._downlink)
         dn_lost = sum(line.n_lost for line in self._downlink)
         up_deliv = sum(len(d) for d in self._deliveries)
-        window_s = float(self._setup.scenario.params.t_r_s)
+        window_s = float(self._spec.redirect_window_s)
         miss, windows, max_gap = self._window_stats(log, window_s)
         energy = self._swarm.energy_wh
         # What the swarm believes against the truth, at the ticks a drone reported.

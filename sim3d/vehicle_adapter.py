@@ -1,16 +1,16 @@
 """The one place an airframe (chaoswarm) becomes the autopilot's view of a vehicle.
 
 :mod:`autopilot` imports neither chaoswarm nor pybullet, so it cannot take an
-:class:`chaoswarm.airframes.Airframe`; this adapter converts, and turns the autopilot's
+:class:`chaoswarm.core.airframes.Airframe`; this adapter converts, and turns the autopilot's
 :class:`~autopilot.vehicle.VehicleParamsError` into the project's
-:class:`~chaoswarm.errors.ScenarioError` (key, value, allowed; the URDF named as the file).
+:class:`~chaoswarm.core.errors.ScenarioError` (key, value, allowed; the URDF named as the file).
 """
 
 from __future__ import annotations
 
 from autopilot.vehicle import VehicleParams, VehicleParamsError
-from chaoswarm.airframes import G_MPS2, Airframe
-from chaoswarm.errors import ScenarioError
+from chaoswarm.core.airframes import G_MPS2, Airframe
+from chaoswarm.core.errors import ScenarioError
 
 __all__ = ["vehicle_params"]
 
@@ -20,7 +20,7 @@ def vehicle_params(af: Airframe) -> VehicleParams:
 
     Every field is copied by name (mass, inertia, rotor layout and spins, kf, km, motor
     lag, rotor speed limits, tilt and speed limits, body drag); gravity is
-    :data:`chaoswarm.airframes.G_MPS2`, the constant the physics uses.
+    :data:`chaoswarm.core.airframes.G_MPS2`, the constant the physics uses.
 
     Raises
     ------

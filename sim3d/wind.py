@@ -11,7 +11,7 @@ Conventions (see docs/disturbances.md):
   (clockwise from north) the wind blows FROM, exactly as the scenario key ``from_deg``.
   A wind from the north (bearing 0) moves the air toward -y; from the east (bearing
   π/2) toward -x. :func:`wind_velocity_enu` does the conversion. This is *not* the ENU
-  heading convention of :mod:`chaoswarm.plant` (0 = east, CCW positive).
+  heading convention of :mod:`chaoswarm.core.plant` (0 = east, CCW positive).
 * Heights are ENU ``z`` above the ground plane (z = 0).
 
 Models: :class:`NoWind`, :class:`ConstantWind`, :class:`DiscreteGust` (MIL-F-8785C
@@ -34,7 +34,7 @@ import scipy.linalg
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
-from chaoswarm.errors import ScenarioError
+from chaoswarm.core.errors import ScenarioError
 
 __all__ = [
     "FT_PER_M",

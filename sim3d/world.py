@@ -5,7 +5,7 @@
 Dask workers) without sharing state. Frames: the world is local ENU (x east, y north,
 z up, metres); the ground is the plane z = 0.
 
-Obstacles are the scenario's circular obstacles (:class:`chaoswarm.territory.Obstacles`)
+Obstacles are the scenario's circular obstacles (:class:`chaoswarm.algorithm.territory.Obstacles`)
 extruded into static vertical cylinders standing on the ground, ``obstacle_height_m``
 tall (60 m by default: higher than any mission altitude, so a drone cannot fly over one).
 """
@@ -21,15 +21,15 @@ from types import TracebackType
 import numpy as np
 import pybullet as p
 
-from chaoswarm.errors import ScenarioError
-from chaoswarm.territory import Obstacles
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.geometry import Obstacles
 
 __all__ = ["DEFAULT_PHYSICS_HZ", "G_MPS2", "World", "check_rates"]
 
 log = logging.getLogger(__name__)
 
-try:  # the contract puts the constant in chaoswarm.airframes; fall back while it is being written
-    from chaoswarm.airframes import G_MPS2
+try:  # the contract puts the constant in chaoswarm.core.airframes; fall back while it is being written
+    from chaoswarm.core.airframes import G_MPS2
 except ImportError:  # pragma: no cover - only before the airframe module exists
     G_MPS2 = 9.80665
 

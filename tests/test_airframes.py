@@ -11,7 +11,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from chaoswarm.airframes import (
+from chaoswarm.core.airframes import (
     AIR_DENSITY_KGPM3,
     G_MPS2,
     REQUIRED_PARAMS,
@@ -22,7 +22,7 @@ from chaoswarm.airframes import (
     parse_airframe,
     urdf_dir,
 )
-from chaoswarm.errors import ScenarioError
+from chaoswarm.core.errors import ScenarioError
 
 NAMES = ("matrice300", "x500", "crazyflie")
 

@@ -17,16 +17,17 @@ from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import Point, Polygon, box
 
-import chaoswarm.analyser as an_mod
-from chaoswarm.analyser import (
+import chaoswarm.algorithm.analyser as an_mod
+from chaoswarm.algorithm.analyser import (
     ErosionEvent,
     TerritoryAnalyser,
     boundary_band_mask,
     corridor_factor,
     static_profile,
 )
-from chaoswarm.errors import ScenarioError
-from chaoswarm.territory import CoverageGrid, Obstacles, Territory
+from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.geometry import Obstacles
 
 G_TOL = 2e-3
 

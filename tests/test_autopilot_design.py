@@ -62,7 +62,7 @@ def make(
     )
 
 
-# Numbers written here (independent of chaoswarm.airframes): mass, diagonal wheelbase,
+# Numbers written here (independent of chaoswarm.core.airframes): mass, diagonal wheelbase,
 # inertia (box body + point-mass motors), hover speed of the prop size, T/W, motor lag.
 HAND = {
     # DJI M300 class: 6.3 kg, 895 mm, 21" props hover ~2400 rpm
@@ -107,7 +107,7 @@ def test_margins_hold_across_autopilot_rates(hz: float) -> None:
 
 
 def test_real_airframes_design() -> None:
-    airframes = pytest.importorskip("chaoswarm.airframes")  # tests may import chaoswarm
+    airframes = pytest.importorskip("chaoswarm.core.airframes")  # tests may import chaoswarm
     for name in airframes.available_airframes():
         v = VehicleParams.from_airframe(airframes.load_airframe(name))
         g = design_gains(v, 48.0)

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chaoswarm.baselines import LevyWalk
-from chaoswarm.mission import run_mission
-from chaoswarm.rng import Stream, rng_for
-from chaoswarm.scenario import Mode, load_scenario
-from chaoswarm.setup import prepare
-from chaoswarm.territory import CoverageGrid
+from chaoswarm.algorithm.baselines import LevyWalk
+from chaoswarm.algorithm.territory import CoverageGrid
+from chaoswarm.core.rng import Stream, rng_for
+from chaoswarm.mission.draw import prepare
+from chaoswarm.mission.loop import run_mission
+from chaoswarm.mission.scenario import Mode, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,7 +50,7 @@ def test_frontier_heads_for_unscanned_space(fixed_map) -> None:
 def test_levy_leg_lengths_follow_power_law(fixed_map) -> None:
     setup = prepare(fixed_map, 0)
     grid = CoverageGrid(setup.territory, 10.0, setup.fleet.n)
-    walk = LevyWalk(setup, grid, rng_for(0, Stream.BASELINE))
+    walk = LevyWalk(setup.plant_spec(), grid, rng_for(0, Stream.BASELINE))
     legs = walk._draw_lengths(200_000)
     assert legs.min() >= walk.l_min - 1e-9 and legs.max() <= walk.l_max + 1e-9
     # For μ = 2 truncated to [a, b]: P(L > x) = (1/x − 1/b) / (1/a − 1/b).

@@ -42,7 +42,7 @@ def ring(k: int, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
 def vehicle(name: str) -> VehicleParams:
     """The real airframes when chaoswarm ships them; plausible hand numbers otherwise."""
     try:
-        from chaoswarm.airframes import load_airframe
+        from chaoswarm.core.airframes import load_airframe
 
         return VehicleParams.from_airframe(load_airframe(name))
     except ImportError:  # pragma: no cover - the airframe module is part of the repo

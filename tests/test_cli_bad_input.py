@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from chaoswarm.cli import main
+from chaoswarm.app.cli import main
 
 BASE = """
 name = "t"

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from sklearn.cluster import DBSCAN
 
-from chaoswarm.clusters import label_clusters
+from chaoswarm.algorithm.clusters import label_clusters
 
 
 def _centres(mask: np.ndarray, origin: np.ndarray, cell: float) -> np.ndarray:

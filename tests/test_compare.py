@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from chaoswarm.cli import main
+from chaoswarm.app.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 

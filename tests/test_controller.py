@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.controller import (
+from chaoswarm.algorithm.controller import (
     CONVERGED_GAP_FRAC,
     FIELD_NAMES,
     RULES,
@@ -22,9 +22,9 @@ from chaoswarm.controller import (
     cycles_to_converge,
     make_controller,
 )
-from chaoswarm.errors import ScenarioError, SimulationFailure
-from chaoswarm.params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
-from chaoswarm.profile import DynamicProfile, StaticProfile, TerritoryProfile
+from chaoswarm.algorithm.params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
+from chaoswarm.algorithm.terrain_profile import DynamicProfile, StaticProfile, TerritoryProfile
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
 
 # A profile on which no rule fires: convex, obstacle-free, wide, compact, nothing scanned.
 NEUTRAL = {

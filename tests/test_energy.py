@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.airframes import AIR_DENSITY_KGPM3, G_MPS2, load_airframe
-from chaoswarm.energy import PowerModel, shaft_power_w
+from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, G_MPS2, load_airframe
+from chaoswarm.plants.energy import PowerModel, shaft_power_w
 
 NAMES = ("matrice300", "x500", "crazyflie")
 

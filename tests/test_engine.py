@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from chaoswarm.engine import (
+from chaoswarm.algorithm.engine import (
     ChaoticEngine,
     EngineConstants,
     EngineEvent,
@@ -32,12 +32,12 @@ from chaoswarm.engine import (
     unit,
     wrap_angle,
 )
-from chaoswarm.errors import ScenarioError, SimulationFailure
-from chaoswarm.fleet import Fleet
-from chaoswarm.params import BASELINE
-from chaoswarm.plant import Observation
-from chaoswarm.result import Event
-from chaoswarm.territory import CoverageGrid, Obstacles, Territory
+from chaoswarm.algorithm.params import BASELINE
+from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.fleet import Fleet
+from chaoswarm.core.geometry import Obstacles
+from chaoswarm.core.plant import Event, Observation
 
 DT = 0.1
 
@@ -568,7 +568,7 @@ def test_bad_constants_raise_scenario_error(field, value):
 
 
 def test_scenario_loader_maps_an_engine_table_by_name():
-    from chaoswarm.scenario import build_dataclass
+    from chaoswarm.mission.scenario import build_dataclass
 
     c = build_dataclass(EngineConstants, {"safe_distance_m": 20, "w_head": 0.2}, "engine")
     assert c.safe_distance_m == 20.0 and c.w_head == 0.2 and c.w_align == 0.35
@@ -609,7 +609,7 @@ def test_events_serialise():
     seed=st.integers(0, 10_000),
 )
 def test_largest_cluster_equals_label_clusters(ny, nx, p, seed):
-    from chaoswarm.clusters import label_clusters
+    from chaoswarm.algorithm.clusters import label_clusters
 
     mask = np.random.default_rng(seed).random((ny, nx)) < p
     origin = np.array([-3.0, 7.0])

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chaoswarm.errors import ScenarioError
-from chaoswarm.executor import (
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.evaluation.executor import (
     ExecutorError,
     ResultStore,
     StoreMismatchError,

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from chaoswarm import experiment as ex
-from chaoswarm.cli import main
-from chaoswarm.errors import ChaoswarmError
-from chaoswarm.scenario import Mode, load_scenario
+import chaoswarm.evaluation.experiment as ex
+from chaoswarm.app.cli import main
+from chaoswarm.core.errors import ChaoswarmError
+from chaoswarm.mission.scenario import Mode, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -82,7 +82,7 @@ def test_trials_are_paired_and_outputs_complete(
 def test_failed_trial_recorded_others_complete(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import chaoswarm.mission as mission
+    import chaoswarm.mission.loop as mission
 
     real = mission.run_mission
 
@@ -154,7 +154,7 @@ def test_resume_after_kill_gives_identical_table(tmp_path: Path) -> None:
     cmd = [
         sys.executable,
         "-m",
-        "chaoswarm.cli",
+        "chaoswarm",
         "experiment",
         str(scen),
         "--trials",
@@ -214,6 +214,6 @@ def test_three_modes_get_kruskal_and_holm(tmp_path: Path) -> None:
 
 
 def test_store_mismatch_is_a_chaoswarm_error() -> None:
-    from chaoswarm.executor import StoreMismatchError
+    from chaoswarm.evaluation.executor import StoreMismatchError
 
     assert issubclass(StoreMismatchError, ChaoswarmError)

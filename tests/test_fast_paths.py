@@ -40,7 +40,7 @@ from autopilot.design import design_gains
 from autopilot.mixer import Mixer
 from autopilot.vehicle import VehicleParams
 from autopilot.wind_estimator import Backend, WindEstimator
-from chaoswarm.airframes import load_airframe
+from chaoswarm.core.airframes import load_airframe
 from sim3d.multirotor import MultirotorSwarm, OutReason
 from sim3d.wind import ConstantWind
 from sim3d.world import World

@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 
 from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, EstimatedState
-from chaoswarm.airframes import G_MPS2, available_airframes, load_airframe
-from chaoswarm.errors import ScenarioError
-from chaoswarm.territory import Obstacles
+from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.geometry import Obstacles
 from sim3d.commands import airframe_command, flight_test_command
 from sim3d.flight_test import FlightTestResult, designed_gains, flight_test, step_metrics
 from sim3d.multirotor import MultirotorSwarm, OutReason

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chaoswarm.cli import main
-from chaoswarm.ga import GaConfig, Gene, fitness, optimize_recipe
-from chaoswarm.scenario import load_scenario
+from chaoswarm.app.cli import main
+from chaoswarm.evaluation.ga import GaConfig, Gene, fitness, optimize_recipe
+from chaoswarm.mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

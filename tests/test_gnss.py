@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import sim3d.gnss as gnss_mod
-from chaoswarm.errors import ScenarioError
-from chaoswarm.rng import Stream, rng_for
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import Stream, rng_for
 from sim3d.gnss import CEP_PER_SIGMA, GnssFix, GnssParams, GnssReceiver, preset
 
 STEP_S = 0.01  # the loop pushing truth, 100 Hz

@@ -10,13 +10,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import ArrayLike
 
-from chaoswarm.airframes import load_airframe
-from chaoswarm.energy import PowerModel
-from chaoswarm.errors import ScenarioError
-from chaoswarm.fleet import Fleet, FleetGroup
-from chaoswarm.grid_plant import GridPlant
-from chaoswarm.plant import Commands, Plant
-from chaoswarm.territory import Obstacles, Territory
+from chaoswarm.algorithm.territory import Territory
+from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.fleet import Fleet, FleetGroup
+from chaoswarm.core.geometry import Obstacles
+from chaoswarm.core.plant import Commands, Plant
+from chaoswarm.plants.energy import PowerModel
+from chaoswarm.plants.grid import GridPlant
 
 SQUARE = [[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]]
 M300 = PowerModel.from_airframe(load_airframe("matrice300"))
@@ -277,17 +278,17 @@ def test_bad_dt_is_rejected() -> None:
         g.step(cmd([0.0], [1.0]), 0.0)
 
 
-def test_from_setup_uses_the_setup() -> None:
+def test_from_spec_uses_the_spec() -> None:
     from types import SimpleNamespace
 
     setup = SimpleNamespace(
-        territory=Territory(SQUARE),
+        area=Territory(SQUARE),
         fleet=fleet(2),
         start_pos_m=np.array([[10.0, 10.0], [20.0, 30.0]]),
         start_heading_rad=np.array([0.5, -0.5]),
         altitude_m=40.0,
     )
-    g = GridPlant.from_setup(setup)  # type: ignore[arg-type]
+    g = GridPlant.from_spec(setup)  # type: ignore[arg-type]
     np.testing.assert_array_equal(g.observe().pos_m, setup.start_pos_m)
     np.testing.assert_allclose(g.truth().pos_m[:, 2], 40.0)
     assert g.power_models[0].name == "matrice300"

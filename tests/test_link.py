@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import sim3d.link as link_mod
-from chaoswarm.errors import ScenarioError
-from chaoswarm.rng import Stream, rng_for
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import Stream, rng_for
 from sim3d.link import DelayLine, Link, Ordering
 
 STEP_S = 1.0 / 240.0

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chaoswarm.cli import main
-from chaoswarm.mission import run_mission
-from chaoswarm.result import SUMMARY_KEYS
-from chaoswarm.scenario import Mode, load_scenario
+from chaoswarm.app.cli import main
+from chaoswarm.mission.loop import run_mission
+from chaoswarm.mission.result import SUMMARY_KEYS
+from chaoswarm.mission.scenario import Mode, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.airframes import load_airframe
+from chaoswarm.core.airframes import load_airframe
 from sim3d.multirotor import MultirotorSwarm, OutPolicy, OutReason
 from sim3d.world import World
 

@@ -20,7 +20,7 @@ import pybullet as p
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.airframes import load_airframe
+from chaoswarm.core.airframes import load_airframe
 from sim3d.multirotor import (
     MultirotorSwarm,
     OutPolicy,

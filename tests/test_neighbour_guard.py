@@ -4,7 +4,7 @@ Real PyBullet, two Matrice-class drones flown by direct commands (no engine), 8-
 head-on at 12 m/s from 80 m they collide without the guard and stop short with it (perfect
 GNSS and an ideal link; consumer GNSS and a 0.1 s lossy link); flying parallel 30 m apart
 the guard never acts and the flight is bit-identical to the flight without it. Plus the
-scenario key: off by default, wired through ``from_setup``, a bad value is one clear line.
+scenario key: off by default, wired through ``from_spec``, a bad value is one clear line.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from chaoswarm.airframes import G_MPS2, load_airframe
-from chaoswarm.cli import main
-from chaoswarm.errors import ScenarioError
-from chaoswarm.plant import Commands
-from chaoswarm.scenario import load_scenario, scenario_from_dict
-from chaoswarm.setup import prepare
+from chaoswarm.app.cli import main
+from chaoswarm.core.airframes import G_MPS2, load_airframe
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.plant import Commands
+from chaoswarm.mission.draw import prepare
+from chaoswarm.mission.scenario import load_scenario, scenario_from_dict
 
 pytestmark = pytest.mark.physics
 
@@ -75,7 +75,7 @@ def _fly(
         start_pos_m=np.array(start_xy, dtype=np.float64),
         start_heading_rad=np.array(heading_rad, dtype=np.float64),
     )
-    plant = sp.PhysicsPlant(setup, neighbour_guard=guard)
+    plant = sp.PhysicsPlant(setup.plant_spec(), neighbour_guard=guard)
     cmd = Commands(np.array(heading_rad), np.full(2, 12.0), np.full(2, 30.0))
     d_min, path = math.inf, []
     try:
@@ -126,7 +126,7 @@ def test_the_key_is_on_by_default_and_reaches_the_plant() -> None:
     off = scenario_from_dict(_raw(IDEAL, guard=False))
     assert off.autopilot.neighbour_guard is False
     for scenario, want in ((sc, True), (off, False)):
-        plant = sp.PhysicsPlant.from_setup(prepare(scenario))
+        plant = sp.PhysicsPlant.from_spec(prepare(scenario).plant_spec())
         try:
             assert plant.neighbour_guard is want
         finally:
@@ -160,7 +160,9 @@ def test_relative_cap_matches_the_braking_law_by_hand() -> None:
     component of a 12 m/s command at 30° is capped to V(gap) − 5 (the relative law), the
     north component is kept; already flying east at 12 m/s it brakes first (2 v_allow − u);
     a report 0.5 s old is extrapolated along its velocity."""
-    plant = sp.PhysicsPlant(prepare(scenario_from_dict(_raw(IDEAL))), neighbour_guard=True)
+    plant = sp.PhysicsPlant(
+        prepare(scenario_from_dict(_raw(IDEAL))).plant_spec(), neighbour_guard=True
+    )
     try:
         af = load_airframe("matrice300")
         half_span = float(np.linalg.norm(af.rotor_pos_m, axis=1).max()) + af.rotor_radius_m

@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.airframes import G_MPS2, available_airframes, load_airframe
-from chaoswarm.errors import ScenarioError, SimulationFailure
-from chaoswarm.territory import Obstacles
+from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.geometry import Obstacles
 from sim3d.multirotor import (
     DroneStatus,
     FailurePolicy,

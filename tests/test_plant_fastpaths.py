@@ -20,9 +20,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from chaoswarm.rng import Stream, rng_for
-from chaoswarm.scenario import scenario_from_dict
-from chaoswarm.setup import prepare
+from chaoswarm.core.rng import Stream, rng_for
+from chaoswarm.mission.draw import prepare
+from chaoswarm.mission.scenario import scenario_from_dict
 
 pytestmark = pytest.mark.physics
 
@@ -62,7 +62,7 @@ def plant():  # type: ignore[no-untyped-def]
         "physics": {"physics_hz": 240, "autopilot_hz": 48, "altitude_m": 30.0},
         "gnss": {"preset": "consumer"},
     }
-    p = sp.PhysicsPlant.from_setup(prepare(scenario_from_dict(raw)))
+    p = sp.PhysicsPlant.from_spec(prepare(scenario_from_dict(raw)).plant_spec())
     yield p
     p.close()
 
@@ -321,9 +321,9 @@ def test_contains_is_shapely_contains_xy_including_the_boundary() -> None:
 # --- the baro noise --------------------------------------------------------------------------
 def test_batched_baro_noise_is_the_per_step_draws(plant) -> None:  # type: ignore[no-untyped-def]
     """Two and a half blocks of the batched noise equal one (n,) draw per autopilot step."""
-    plant._baro_rng = rng_for(int(plant._setup.seed), Stream.GNSS, 1)
+    plant._baro_rng = rng_for(int(plant._spec.seed), Stream.GNSS, 1)
     plant._baro_block, plant._baro_row = np.empty((0, plant.n_drones)), 0
-    expect = rng_for(int(plant._setup.seed), Stream.GNSS, 1)
+    expect = rng_for(int(plant._spec.seed), Stream.GNSS, 1)
     for _ in range(int(2.5 * plant.autopilot_hz)):
         want = sp.BARO_SIGMA_M * expect.standard_normal(plant.n_drones)
         assert np.array_equal(plant._baro_noise(), want)

@@ -29,8 +29,8 @@ def test_import_contracts_hold() -> None:
 def test_grid_path_does_not_load_pybullet() -> None:
     code = (
         "import sys\n"
-        "from chaoswarm.scenario import load_scenario\n"
-        "from chaoswarm.mission import run_mission\n"
+        "from chaoswarm.mission.scenario import load_scenario\n"
+        "from chaoswarm.mission.loop import run_mission\n"
         "s = load_scenario('scenarios/paper.toml')\n"
         "s = s.replace(mission=s.mission.__class__(duration_s=2.0))\n"
         "run_mission(s)\n"

@@ -10,11 +10,11 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.errors import ScenarioError
-from chaoswarm.rng import Stream, rng_for, trial_seed
-from chaoswarm.scenario import Mode, PlantKind, load_scenario
-from chaoswarm.setup import draw_obstacles, prepare
-from chaoswarm.territory import Territory
+from chaoswarm.algorithm.territory import Territory
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import Stream, rng_for, trial_seed
+from chaoswarm.mission.draw import draw_obstacles, prepare
+from chaoswarm.mission.scenario import Mode, PlantKind, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios"
@@ -35,7 +35,7 @@ def test_paper_scenario_matches_the_paper() -> None:
     assert s.n_drones == 3 and all(
         g.model == "matrice300" and g.battery_wh == 593.0 for g in s.fleet
     )
-    from chaoswarm.territory import CoverageGrid
+    from chaoswarm.algorithm.territory import CoverageGrid
 
     setup = prepare(s)
     g = CoverageGrid(setup.territory, s.territory.cell_size_m, 3)
@@ -132,7 +132,7 @@ def test_impossible_density_is_a_clear_error() -> None:
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_launch_keeps_clearance_from_obstacles(seed: int) -> None:
-    from chaoswarm.setup import LAUNCH_CLEARANCE_M
+    from chaoswarm.mission.draw import LAUNCH_CLEARANCE_M
 
     s = load_scenario(SCEN / "paper.toml")
     setup = prepare(s, seed)

@@ -16,24 +16,24 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from chaoswarm.airframes import load_airframe
-from chaoswarm.errors import ScenarioError, SimulationFailure
-from chaoswarm.mission import run_mission
-from chaoswarm.plant import Commands, Plant
-from chaoswarm.result import MissionResult
-from chaoswarm.scenario import (
+from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.plant import Commands, Plant
+from chaoswarm.mission.draw import prepare
+from chaoswarm.mission.loop import run_mission
+from chaoswarm.mission.result import MissionResult
+from chaoswarm.mission.scenario import (
     GnssConfig,
     GnssPreset,
     Scenario,
     load_scenario,
     scenario_from_dict,
 )
-from chaoswarm.setup import prepare
 
 pytestmark = pytest.mark.physics
 
 sim3d_plant = pytest.importorskip("sim3d.plant")
-sim3d_replay = pytest.importorskip("sim3d.replay")
+sim3d_replay = pytest.importorskip("chaoswarm.mission.replay")
 record_mission, replay = sim3d_replay.record_mission, sim3d_replay.replay
 PhysicsPlant = sim3d_plant.PhysicsPlant
 BoundarySegments = sim3d_plant.BoundarySegments
@@ -100,7 +100,7 @@ def consumer() -> MissionResult:
 
 
 def test_plant_satisfies_the_protocol() -> None:
-    plant = PhysicsPlant.from_setup(prepare(_scenario(duration_s=1.0)))
+    plant = PhysicsPlant.from_spec(prepare(_scenario(duration_s=1.0)).plant_spec())
     try:
         assert isinstance(plant, Plant)
         assert plant.name == "physics" and plant.n_drones == 3
@@ -160,7 +160,7 @@ def _fly_legs(crab: bool) -> dict[str, float]:
     s = _scenario(
         count=2, wind=8.0, gnss="consumer", crab=crab, obstacles=False, start_m=[265.0, 120.0]
     )
-    plant = PhysicsPlant.from_setup(prepare(s))
+    plant = PhysicsPlant.from_spec(prepare(s).plant_spec())
     try:
         for k in range(200):  # 20 s
             track = math.pi / 2 - (math.pi / 4 if (k // 50) % 2 else 0.0)
@@ -205,7 +205,7 @@ def _replayed_track_errors(seed: int) -> tuple[float, float, int]:
 def test_recording_a_grid_mission_is_a_clear_error() -> None:
     path = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
     grid = load_scenario(path, {"mission.duration_s": 1.0})
-    with pytest.raises(ValueError, match="did not fly the physics plant"):
+    with pytest.raises(ValueError, match="does not fly the physics plant"):
         record_mission(grid)
     assert PhysicsPlant.step is sim3d_plant.PhysicsPlant.step  # the wrapper is gone again
     assert PhysicsPlant.step.__name__ == "step"
@@ -243,7 +243,7 @@ def test_drone_loss_stops_that_drone_and_the_others_fly_on() -> None:
 
 def test_lost_drone_adds_no_true_cells() -> None:
     s = _scenario(duration_s=10.0, faults=[{"kind": "drone_loss", "drone": 0, "at_s": 2.0}])
-    plant = PhysicsPlant.from_setup(prepare(s))
+    plant = PhysicsPlant.from_spec(prepare(s).plant_spec())
     try:
         cmds = Commands(np.zeros(3), np.full(3, 12.0), np.full(3, 30.0))
         for _ in range(21):
@@ -305,7 +305,7 @@ def test_gnss_dropout_reports_dead_reckoning_then_no_fix() -> None:
         gnss="consumer",
         faults=[{"kind": "gnss_dropout", "drone": 2, "from_s": 2.0, "to_s": 4.0}],
     )
-    plant = PhysicsPlant.from_setup(prepare(s))
+    plant = PhysicsPlant.from_spec(prepare(s).plant_spec())
     try:
         assert plant.nav_timeout_s == pytest.approx(0.5)
         cmds = Commands(np.zeros(3), np.full(3, 8.0), np.full(3, 30.0))
@@ -339,7 +339,7 @@ def test_telemetry_carries_the_lag_free_nav_solution_every_tick() -> None:
     raw = _scenario(duration_s=4.0, gnss="consumer", obstacles=False).to_json()
     raw.pop("engine")
     raw["gnss"] = {"preset": "consumer", "sigma_m": 0.0}
-    plant = PhysicsPlant.from_setup(prepare(scenario_from_dict(raw)))
+    plant = PhysicsPlant.from_spec(prepare(scenario_from_dict(raw)).plant_spec())
     try:
         cmds = Commands(np.zeros(3), np.full(3, 12.0), np.full(3, 30.0))
         worst = 0.0
@@ -383,7 +383,7 @@ def test_heterogeneous_fleet_flies_one_cascade_per_model() -> None:
             "battery_wh": 80.0,
         },
     ]
-    plant = PhysicsPlant.from_setup(prepare(scenario_from_dict(raw)))
+    plant = PhysicsPlant.from_spec(prepare(scenario_from_dict(raw)).plant_spec())
     try:
         assert [g.model for g in plant._groups] == ["matrice300", "x500"]
         cmds = Commands(np.zeros(3), np.array([12.0, 8.0, 8.0]), np.full(3, 30.0))
@@ -397,7 +397,7 @@ def test_heterogeneous_fleet_flies_one_cascade_per_model() -> None:
 
 
 def test_bad_tick_is_a_clear_error() -> None:
-    plant = PhysicsPlant.from_setup(prepare(_scenario(duration_s=1.0)))
+    plant = PhysicsPlant.from_spec(prepare(_scenario(duration_s=1.0)).plant_spec())
     try:
         with pytest.raises(ScenarioError, match=r"mission\.tick_s"):
             plant.step(Commands(np.zeros(3), np.zeros(3), np.full(3, 30.0)), 0.1001)
@@ -406,7 +406,7 @@ def test_bad_tick_is_a_clear_error() -> None:
 
 
 def test_non_finite_state_is_a_failure_with_its_reason() -> None:
-    plant = PhysicsPlant.from_setup(prepare(_scenario(duration_s=1.0)))
+    plant = PhysicsPlant.from_spec(prepare(_scenario(duration_s=1.0)).plant_spec())
     try:
         plant._wind_now = np.full((3, 3), np.nan)  # a wind model gone bad
         plant._wind_steady = True
@@ -526,7 +526,7 @@ def test_geofence_stops_a_drone_flown_at_the_wall() -> None:
         s = _scenario(count=2, obstacles=False, gnss=gnss, wind=8.0, start_m=[440.0, 200.0])
         out = {}
         for fence in (False, True):
-            plant = PhysicsPlant(prepare(s), geofence=fence)
+            plant = PhysicsPlant(prepare(s).plant_spec(), geofence=fence)
             try:
                 hdg = np.full(2, math.radians(30.0))  # into the wall at 60°
                 for _ in range(120):

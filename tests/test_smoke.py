@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chaoswarm.airframes import load_airframe
-from chaoswarm.energy import PowerModel
-from chaoswarm.result import SUMMARY_KEYS
-from chaoswarm.scenario import load_scenario
+from chaoswarm.core.airframes import load_airframe
+from chaoswarm.mission.result import SUMMARY_KEYS
+from chaoswarm.mission.scenario import load_scenario
+from chaoswarm.plants.energy import PowerModel
 
 ROOT = Path(__file__).resolve().parents[1]
 CI = ROOT / "scenarios" / "ci"

@@ -15,9 +15,9 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import chaoswarm.engine as eng
-from chaoswarm.clusters import label_clusters
-from chaoswarm.engine import (
+import chaoswarm.algorithm.engine as eng
+from chaoswarm.algorithm.clusters import label_clusters
+from chaoswarm.algorithm.engine import (
     ChaoticEngine,
     EngineConstants,
     logistic_orbit,
@@ -25,11 +25,12 @@ from chaoswarm.engine import (
     sample_rays,
     swarm_forces,
 )
-from chaoswarm.fleet import Fleet
-from chaoswarm.grid_plant import ClearanceRaster, GridPlant
-from chaoswarm.params import BASELINE
-from chaoswarm.plant import Observation
-from chaoswarm.territory import CoverageGrid, Obstacles, Territory
+from chaoswarm.algorithm.params import BASELINE
+from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.fleet import Fleet
+from chaoswarm.core.geometry import Obstacles
+from chaoswarm.core.plant import Observation
+from chaoswarm.plants.grid import ClearanceRaster, GridPlant
 
 
 def _fleet(n: int, scan_width: float = 10.0) -> Fleet:
@@ -346,14 +347,14 @@ def test_segment_shortcuts_agree_with_the_exact_test():
 
 
 def _power_model():
-    from chaoswarm.airframes import load_airframe
-    from chaoswarm.energy import PowerModel
+    from chaoswarm.core.airframes import load_airframe
+    from chaoswarm.plants.energy import PowerModel
 
     return PowerModel.from_airframe(load_airframe("matrice300"))
 
 
 def test_plant_power_equals_the_energy_module_and_the_bound_holds():
-    from chaoswarm.energy import shaft_power_w
+    from chaoswarm.plants.energy import shaft_power_w
 
     terr = _u_territory()
     pm = _power_model()
@@ -375,8 +376,8 @@ def test_small_swarm_paths_reproduce_the_vectorised_mission_bit_for_bit(seed, mo
     from dataclasses import replace
     from pathlib import Path
 
-    from chaoswarm.mission import run_mission
-    from chaoswarm.scenario import load_scenario
+    from chaoswarm.mission.loop import run_mission
+    from chaoswarm.mission.scenario import load_scenario
 
     s = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml")
     # Every drone's cell counts as "already scanned": the swarm-stuck check fires, so the
@@ -394,7 +395,7 @@ def test_silent_drone_keeps_its_footprint() -> None:
     """A drone left out of one mark is not re-counted as entering when it reports again."""
     import numpy as np
 
-    from chaoswarm.territory import CoverageGrid, Territory
+    from chaoswarm.algorithm.territory import CoverageGrid, Territory
 
     g = CoverageGrid(Territory([[0, 0], [200, 0], [200, 200], [0, 200]]), 10.0, 2)
     pos = np.array([[50.0, 50.0], [150.0, 150.0]])

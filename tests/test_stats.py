@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.errors import ScenarioError
-from chaoswarm.stats import (
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.evaluation.stats import (
     DEFAULT_COVERAGE_EDGES,
     cliffs_delta,
     compare_modes,

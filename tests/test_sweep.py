@@ -20,9 +20,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm import sweep as sw
-from chaoswarm.cli import main
-from chaoswarm.rng import trial_seed
+import chaoswarm.evaluation.sweep as sw
+from chaoswarm.app.cli import main
+from chaoswarm.core.rng import trial_seed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -203,8 +203,8 @@ def test_bad_sweep_file_rejected(
 def test_failing_run_is_recorded_and_the_sweep_goes_on(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import chaoswarm.mission as mission
-    from chaoswarm.scenario import Mode
+    import chaoswarm.mission.loop as mission
+    from chaoswarm.mission.scenario import Mode
 
     real = mission.run_mission
 
@@ -243,7 +243,7 @@ def test_resume_after_sigkill_gives_identical_runs_csv(tmp_path: Path) -> None:
     ref = tmp_path / "ref"
     assert main(["sweep", str(spec), "--out", str(ref), "--jobs", "1", "--no-plots"]) == 0
     total = 2 * 2 * 3 * 2
-    cmd = [sys.executable, "-m", "chaoswarm.cli", "sweep", str(spec), "--jobs", "1", "--no-plots"]
+    cmd = [sys.executable, "-m", "chaoswarm", "sweep", str(spec), "--jobs", "1", "--no-plots"]
     killed = tmp_path / "killed"
     proc = subprocess.Popen(
         [*cmd, "--out", str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 import sim3d.wind as wind_mod
-from chaoswarm.errors import ScenarioError
-from chaoswarm.rng import Stream, rng_for
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import Stream, rng_for
 from sim3d.wind import (
     ConstantWind,
     DiscreteGust,

@@ -39,8 +39,8 @@ CASES = (
 
 def fly(case: Case) -> dict[str, Any]:
     """The mission's result.json without its wall-clock figures."""
-    from chaoswarm.mission import run_mission
-    from chaoswarm.scenario import load_scenario
+    from chaoswarm.mission.loop import run_mission
+    from chaoswarm.mission.scenario import load_scenario
 
     sc = load_scenario(SC / case.scenario)
     res = run_mission(sc, mode=case.mode, plant=case.plant, seed=case.seed)
@@ -52,7 +52,7 @@ def fly(case: Case) -> dict[str, Any]:
 
 def sweep_tables(out_dir: Path) -> dict[str, list[dict[str, str]]]:
     """runs.csv and summary.csv of the CI sweep, run serially into ``out_dir``."""
-    from chaoswarm.sweep import load_sweep, run_sweep
+    from chaoswarm.evaluation.sweep import load_sweep, run_sweep
 
     run_sweep(load_sweep(SWEEP), out_dir=out_dir, jobs=1, plots=False)
     tables = {}

@@ -6,7 +6,7 @@ The paper ("Territory analyzer") splits the profile into
   density ρ_o (eq. 2), narrow-corridor factor γ, point density δ and isoperimetric
   ratio Q — see :func:`static_profile`;
 * a **dynamic layer**: the fast metrics φ(t) and ρ_r(t), which the
-  :class:`~chaoswarm.territory.CoverageGrid` keeps current on every mark (O(1) to read),
+  :class:`~chaoswarm.algorithm.territory.CoverageGrid` keeps current on every mark (O(1) to read),
   and the slow metrics C_u(t) (DBSCAN clusters of unscanned cells) and β(t) (boundary
   pressure), cached for Δt_slow = 10 s — see :class:`TerritoryAnalyser`.
 
@@ -27,10 +27,10 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry import MultiPolygon, Point, Polygon
 
-from .clusters import Clusters, label_clusters
-from .errors import ScenarioError
-from .profile import DynamicProfile, StaticProfile, TerritoryProfile
-from .territory import CoverageGrid, Territory
+from chaoswarm.algorithm.clusters import Clusters, label_clusters
+from chaoswarm.algorithm.terrain_profile import DynamicProfile, StaticProfile, TerritoryProfile
+from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.errors import ScenarioError
 
 log = logging.getLogger(__name__)
 

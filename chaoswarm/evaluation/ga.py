@@ -21,7 +21,7 @@ selection of size 2, uniform crossover at the recipe level (each fleet group's g
 come whole from one parent), mutation of w_s ∈ [30, 50] and of v ∈ [v_min, v_max],
 each with probability 0.3 (a Gaussian step of 15% of the range, clipped). One elite
 is carried over each generation (our choice), so the best-so-far fitness is
-monotone. Fitness evaluations are tasks for :func:`chaoswarm.executor.run_tasks`:
+monotone. Fitness evaluations are tasks for :func:`chaoswarm.evaluation.executor.run_tasks`:
 parallel, Dask-capable, resumable, and the same seed gives the same history.
 """
 
@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
-from .rng import Stream, rng_for
-from .scenario import FleetConfig, Mode, Scenario, load_scenario
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import Stream, rng_for
+from chaoswarm.mission.scenario import FleetConfig, Mode, Scenario, load_scenario
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,7 +130,7 @@ class EvalTask:
 
 def evaluate(task: EvalTask) -> dict[str, Any]:
     """Executor task: one grid mission with the recipe, then eq. (5)."""
-    from .mission import run_mission
+    from chaoswarm.mission.loop import run_mission
 
     sc = apply_recipe(task.scenario, task.genes)
     r = run_mission(sc, mode=task.cfg.mode, plant="grid")
@@ -180,7 +180,7 @@ class GaResult:
 
 
 def _initial(scenario: Scenario, cfg: GaConfig, rng: np.random.Generator) -> list[tuple[Gene, ...]]:
-    from .airframes import load_airframe
+    from chaoswarm.core.airframes import load_airframe
 
     pop = []
     for _ in range(cfg.population):
@@ -221,7 +221,7 @@ def optimize_recipe(
     progress: bool = False,
 ) -> GaResult:
     """Run the GA; every fitness evaluation is a resumable executor task in ``store_dir``."""
-    from .executor import ResultStore, fingerprint_of, run_tasks
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, run_tasks
 
     rng = rng_for(scenario.seed, Stream.GA)
     store = ResultStore(
@@ -285,7 +285,7 @@ def _cfg_json(cfg: GaConfig) -> dict[str, Any]:
 
 
 def _add_args(p: argparse.ArgumentParser) -> None:
-    from .cli import _float, _nonneg_int
+    from chaoswarm.app.cli import _float, _nonneg_int
 
     p.add_argument("scenario")
     p.add_argument("--out", help="output folder (default runs/<name>-recipe)")
@@ -301,8 +301,8 @@ def _add_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_optimize(args: argparse.Namespace) -> int:
-    from .cli import _check_out, _fresh_out
-    from .io import write_json_atomic, write_text_atomic
+    from chaoswarm.app.cli import _check_out, _fresh_out
+    from chaoswarm.core.files import write_json_atomic, write_text_atomic
 
     scenario = load_scenario(args.scenario)
     cfg = GaConfig(
@@ -338,7 +338,7 @@ def _plot_history(result: GaResult, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import save_figure_atomic
+    from chaoswarm.core.files import save_figure_atomic
 
     h = result.history
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -356,7 +356,7 @@ def _plot_history(result: GaResult, out: Path) -> None:
 
 
 def _register() -> None:
-    from .cli import EXTRA_COMMANDS
+    from chaoswarm.app.cli import EXTRA_COMMANDS
 
     EXTRA_COMMANDS["optimize-recipe"] = (
         _add_args,

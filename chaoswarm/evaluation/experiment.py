@@ -3,7 +3,7 @@
 Trial i draws one territory (its random obstacles) and one launch from the trial seed
 ``trial_seed(scenario.seed, i)`` (a :class:`numpy.random.SeedSequence` of the scenario
 seed and i), and every mode flies that same draw: the comparison is paired, as in the
-paper. The trials are tasks for :func:`chaoswarm.executor.run_tasks`, so they run on a
+paper. The trials are tasks for :func:`chaoswarm.evaluation.executor.run_tasks`, so they run on a
 local process pool or a Dask cluster, each finished trial is saved atomically, and a
 rerun resumes. Rows hold no wall-clock figures, so the tables are identical whatever
 the executor and however often the run was interrupted.
@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
-from .rng import trial_seed
-from .scenario import Mode, PlantKind, Scenario, load_scenario
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import trial_seed
+from chaoswarm.mission.scenario import Mode, PlantKind, Scenario, load_scenario
 
 #: The per-trial metrics compared between modes (coverage metrics are fractions).
 METRICS = ("coverage", "region_coverage", "distance_m", "energy_wh", "redundancy")
@@ -84,9 +84,9 @@ class TrialTask:
 
 def run_trial(task: TrialTask) -> dict[str, Any]:
     """Executor task: prepare trial ``task.trial``'s territory and launch, fly, return a flat row."""
-    from .analyser import static_profile
-    from .mission import run_mission
-    from .setup import prepare
+    from chaoswarm.algorithm.analyser import static_profile
+    from chaoswarm.mission.draw import prepare
+    from chaoswarm.mission.loop import run_mission
 
     setup = prepare(task.scenario, task.seed)
     r = run_mission(task.scenario, mode=task.mode, seed=task.seed, plant=task.plant, setup=setup)
@@ -171,7 +171,13 @@ def summarise(
     drop_anomalies: bool = False,
 ) -> ExperimentReport:
     """Statistics over the paired set of trials that finished in every mode."""
-    from .stats import compare_modes, coverage_bins, describe, large_deviations, pairwise_record
+    from chaoswarm.evaluation.stats import (
+        compare_modes,
+        coverage_bins,
+        describe,
+        large_deviations,
+        pairwise_record,
+    )
 
     ok = [r for r in rows if r.get("status") == "ok"]
     failed = [
@@ -262,7 +268,7 @@ def run_experiment(
     plots: bool = True,
 ) -> ExperimentReport:
     """Run (or resume) the experiment in ``out_dir`` and write trials.csv, summary.json, report.md and plots."""
-    from .executor import ResultStore, fingerprint_of, run_tasks
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, run_tasks
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
@@ -317,7 +323,7 @@ def write_outputs(
     out_dir: Path, rows: list[dict[str, Any]], rep: ExperimentReport, *, plots: bool = True
 ) -> None:
     """trials.csv (one row per trial and mode), coverage_series.csv, summary.json, report.md, PNGs."""
-    from .io import write_json_atomic, write_text_atomic
+    from chaoswarm.core.files import write_json_atomic, write_text_atomic
 
     table = [{k: v for k, v in r.items() if k != "coverage_series"} for r in rows]
     cols = ["trial", "mode", "plant", "seed", "status", *METRICS]
@@ -333,7 +339,7 @@ def write_outputs(
     write_json_atomic(out_dir / "summary.json", rep.to_json(), overwrite=True)
     write_text_atomic(out_dir / "report.md", render_report(rep), overwrite=True)
     if plots:
-        from .plots import experiment_plots
+        from chaoswarm.app.plots import experiment_plots
 
         experiment_plots(out_dir, rows, rep)
 
@@ -532,7 +538,7 @@ def parse_modes(text: str) -> tuple[Mode, ...]:
 
 
 def _add_args(p: argparse.ArgumentParser) -> None:
-    from .cli import _nonneg_int
+    from chaoswarm.app.cli import _nonneg_int
 
     p.add_argument("scenario")
     p.add_argument("--trials", type=_nonneg_int("--trials"), required=True)
@@ -553,7 +559,7 @@ def _add_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from .cli import _enum
+    from chaoswarm.app.cli import _enum
 
     scenario = load_scenario(args.scenario)
     modes = parse_modes(args.modes)
@@ -596,7 +602,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def _register() -> None:
-    from .cli import EXTRA_COMMANDS
+    from chaoswarm.app.cli import EXTRA_COMMANDS
 
     EXTRA_COMMANDS["experiment"] = (
         _add_args,

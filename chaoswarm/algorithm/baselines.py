@@ -1,6 +1,6 @@
 """Classic coverage planners the paper never compared against, flown through the same plant.
 
-Each baseline is a :class:`chaoswarm.mission.Planner`: it reads only the observation
+Each baseline is a :class:`chaoswarm.mission.loop.Planner`: it reads only the observation
 (reported positions) and the shared coverage grid, and outputs heading / speed /
 altitude commands, exactly like the chaotic engine. θ is ignored.
 
@@ -34,12 +34,10 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 from shapely.geometry import LineString, Point
 
-from .params import Params
-from .plant import Commands, Observation
-from .result import Event
-from .scenario import Mode
-from .setup import MissionSetup
-from .territory import CoverageGrid
+from chaoswarm.algorithm.modes import Mode
+from chaoswarm.algorithm.params import Params
+from chaoswarm.algorithm.territory import CoverageGrid
+from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec
 
 
 def _heading_to(pos: NDArray[np.float64], target: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -49,7 +47,7 @@ def _heading_to(pos: NDArray[np.float64], target: NDArray[np.float64]) -> NDArra
 
 @dataclass
 class _Base:
-    setup: MissionSetup
+    setup: PlantSpec
     grid: CoverageGrid
     rng: np.random.Generator
 
@@ -106,7 +104,7 @@ class LevyWalk(_Base):
     def __post_init__(self) -> None:
         super().__post_init__()
         n = self.setup.fleet.n
-        x0, y0, x1, y1 = self.setup.territory.bounds_m
+        x0, y0, x1, y1 = self.setup.area.bounds_m
         self.l_min = float(np.min(self.setup.fleet.scan_width_m))
         self.l_max = math.hypot(x1 - x0, y1 - y0)
         self.remaining = np.zeros(n)
@@ -162,7 +160,7 @@ class Lawnmower(_WaypointFollower):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        t = self.setup.territory
+        t = self.setup.area
         discs = [
             Point(c).buffer(r + 2.0, quad_segs=8)
             for c, r in zip(t.obstacles.center_m, t.obstacles.radius_m, strict=True)
@@ -236,7 +234,7 @@ class Lawnmower(_WaypointFollower):
         ):  # the short way round, then the long
             ang = t0 + s * np.linspace(0.15, 0.85, 6)
             p = c + rad * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-            n_free = int(self.setup.territory.free_xy(p[:, 0], p[:, 1]).sum())
+            n_free = int(self.setup.area.free_xy(p[:, 0], p[:, 1]).sum())
             if n_free > best_free:
                 best, best_free = list(p), n_free
         return best
@@ -352,6 +350,6 @@ _BASELINES = {
 }
 
 
-def make_baseline(mode: Mode, setup: MissionSetup, grid: CoverageGrid, rng: np.random.Generator):
+def make_baseline(mode: Mode, setup: PlantSpec, grid: CoverageGrid, rng: np.random.Generator):
     """The baseline planner for ``mode``."""
     return _BASELINES[mode](setup, grid, rng)

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
-from .airframes import AIR_DENSITY_KGPM3, Airframe
+from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, Airframe
 
 
 def shaft_power_w(

@@ -40,9 +40,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ScenarioError, SimulationFailure
-from .params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
-from .profile import TerritoryProfile
+from chaoswarm.algorithm.params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
+from chaoswarm.algorithm.terrain_profile import TerritoryProfile
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
 
 log = logging.getLogger(__name__)
 

@@ -14,11 +14,13 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from .errors import ScenarioError
-from .fleet import Fleet, FleetGroup
-from .rng import Stream, rng_for
-from .scenario import RandomObstacles, Scenario
-from .territory import CoverageGrid, Obstacles, Territory
+from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.fleet import Fleet, FleetGroup
+from chaoswarm.core.geometry import Obstacles
+from chaoswarm.core.plant import PlantSpec
+from chaoswarm.core.rng import Stream, rng_for
+from chaoswarm.mission.scenario import RandomObstacles, Scenario
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,10 +35,30 @@ class MissionSetup:
     start_heading_rad: NDArray[np.float64]  #: (n,)
     altitude_m: float
 
+    def plant_spec(self) -> PlantSpec:
+        """What a plant is built from: this draw and the scenario's plant sections."""
+        sc = self.scenario
+        return PlantSpec(
+            seed=int(self.seed),
+            area=self.territory,
+            fleet=self.fleet,
+            start_pos_m=self.start_pos_m,
+            start_heading_rad=self.start_heading_rad,
+            altitude_m=float(self.altitude_m),
+            tick_s=float(sc.mission.tick_s),
+            redirect_window_s=float(sc.params.t_r_s),
+            physics=sc.physics,
+            wind=sc.wind,
+            gnss=sc.gnss,
+            link=sc.link,
+            autopilot=sc.autopilot,
+            faults=sc.faults,
+        )
+
 
 def build_fleet(scenario: Scenario) -> Fleet:
     """Flatten the scenario's ``[[fleet]]`` groups, top speeds from the airframes."""
-    from .airframes import load_airframe
+    from chaoswarm.core.airframes import load_airframe
 
     groups = [
         FleetGroup(

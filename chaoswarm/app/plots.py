@@ -11,8 +11,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Polygon
 
-from .io import save_figure_atomic
-from .result import MissionResult
+from chaoswarm.core.files import save_figure_atomic
+from chaoswarm.mission.result import MissionResult
 
 
 def _draw_territory(ax, r: MissionResult) -> None:
@@ -74,7 +74,7 @@ def coverage_vs_time(r: MissionResult):
 
 def theta_vs_time(r: MissionResult):
     """θ(t), each parameter normalised to its Table 2 range so all ten share one axis."""
-    from .params import BOUNDS_BY_SYMBOL
+    from chaoswarm.algorithm.params import BOUNDS_BY_SYMBOL
 
     fig, ax = plt.subplots(figsize=(7, 4))
     if r.theta_series:

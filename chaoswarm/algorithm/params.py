@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ScenarioError
+from chaoswarm.core.errors import ScenarioError
 
 #: Paper symbol -> field name, in the order of θ = (b, ξ, τ, z, Δt_c, n_d, s_max, t_r, T_v, ψ_max).
 SYMBOLS: dict[str, str] = {

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -18,29 +17,8 @@ from numpy.typing import NDArray
 from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
-from .errors import ScenarioError
-
-
-@dataclass(frozen=True, slots=True)
-class Obstacles:
-    """Circular obstacles: centres (m, 2) in metres and radii (m,) in metres."""
-
-    center_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
-    radius_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-
-    def __len__(self) -> int:
-        return int(self.radius_m.shape[0])
-
-    def area_m2(self) -> float:
-        """Σ π r², the numerator of eq. (2)."""
-        return float(np.sum(math.pi * self.radius_m**2))
-
-    def contains_xy(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.bool_]:
-        """True where (x, y) is inside any obstacle; x, y of any equal shape."""
-        inside = np.zeros(np.shape(x), dtype=bool)
-        for (cx, cy), r in zip(self.center_m, self.radius_m, strict=True):
-            inside |= (x - cx) ** 2 + (y - cy) ** 2 <= r * r
-        return inside
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.geometry import Obstacles
 
 
 class Territory:

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .errors import ChaoswarmError
+from chaoswarm.core.errors import ChaoswarmError
 
 
 class ResultExistsError(ChaoswarmError, FileExistsError):

@@ -32,21 +32,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from .energy import PowerModel
-from .errors import ScenarioError, SimulationFailure
-from .fleet import Fleet
-from .plant import Commands, Observation, Truth
-from .result import Event
-from .territory import Territory
-
-if TYPE_CHECKING:
-    from .setup import MissionSetup
+from chaoswarm.algorithm.territory import Territory
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.fleet import Fleet
+from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec, Truth
+from chaoswarm.plants.energy import PowerModel
 
 _TWO_PI = 2.0 * math.pi
 
@@ -74,7 +69,7 @@ class GridPlant:
     power_models
         Either one :class:`PowerModel` per drone (length n), or a mapping from airframe
         name (``fleet.model[i]``) to its model; ``None`` builds each from
-        :func:`chaoswarm.airframes.load_airframe`.
+        :func:`chaoswarm.core.airframes.load_airframe`.
     start_speed_mps
         (n,) speed reported before the first step; default 0.
     start_t_s
@@ -160,14 +155,14 @@ class GridPlant:
         self._p_bound_w = 2.0 * np.max(self._electric_power_w(grid_v), axis=0) + 1.0
 
     @classmethod
-    def from_setup(cls, setup: MissionSetup) -> GridPlant:
+    def from_spec(cls, spec: PlantSpec) -> GridPlant:
         """The plant for a prepared mission; power models from each drone's airframe."""
         return cls(
-            setup.territory,
-            setup.fleet,
-            setup.start_pos_m,
-            setup.start_heading_rad,
-            setup.altitude_m,
+            spec.area,
+            spec.fleet,
+            spec.start_pos_m,
+            spec.start_heading_rad,
+            spec.altitude_m,
         )
 
     @staticmethod
@@ -175,7 +170,7 @@ class GridPlant:
         fleet: Fleet, power_models: Sequence[PowerModel] | Mapping[str, PowerModel] | None
     ) -> list[PowerModel]:
         if power_models is None:
-            from .airframes import load_airframe
+            from chaoswarm.core.airframes import load_airframe
 
             cache = {m: PowerModel.from_airframe(load_airframe(m)) for m in set(fleet.model)}
             return [cache[m] for m in fleet.model]
@@ -307,6 +302,20 @@ class GridPlant:
         vel[:, :2] = self._vel_mps
         return Truth(pos_m=pos, vel_mps=vel, active=self._active.copy())
 
+    @property
+    def observes_truth(self) -> bool:
+        """The grid plant reports exact positions: observation and truth are one."""
+        return True
+
+    @property
+    def nav_sigma_m(self) -> float:
+        """Exact positions: no navigation error."""
+        return 0.0
+
+    def series(self) -> dict[str, NDArray[np.float64]]:
+        """No plant series beyond the mission's own."""
+        return {}
+
     def extra_metrics(self) -> dict[str, float]:
         """Totals over the fleet: boundary/obstacle contacts, stalls, battery-empty landings."""
         return {
@@ -359,7 +368,7 @@ class GridPlant:
     def _electric_power_w(self, speed_mps: NDArray[np.float64]) -> NDArray[np.float64]:
         """Electrical power at ``speed_mps`` (n,) or (k, n), W: shaft power / efficiency.
 
-        The same operations as :func:`chaoswarm.energy.shaft_power_w` in the same order
+        The same operations as :func:`chaoswarm.plants.energy.shaft_power_w` in the same order
         (so bit-identical), with the per-airframe constants 2·v0² and U_tip² precomputed.
         """
         v = np.abs(speed_mps)

@@ -1,6 +1,6 @@
 """Scenarios: TOML files validated into frozen dataclasses that reject unknown keys.
 
-Every bad value raises :class:`~chaoswarm.errors.ScenarioError` naming the file, the
+Every bad value raises :class:`~chaoswarm.core.errors.ScenarioError` naming the file, the
 dotted key, the value and what is allowed; the CLI prints that one line and exits 2.
 Degrees appear only here, at the config boundary (``from_deg``, ``psi_max``); the rest
 of chaoswarm works in radians.
@@ -20,72 +20,28 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError
-from .params import BASELINE, Params
-
-
-class Mode(StrEnum):
-    """How the swarm is driven."""
-
-    ADAPTIVE = "adaptive"  #: chaotic engine + adaptive controller (the paper's method)
-    FIXED = "fixed"  #: chaotic engine with the Table 1 baseline θ, no adaptation
-    LAWNMOWER = "lawnmower"  #: boustrophedon baseline
-    RANDOM = "random"  #: random-walk baseline
-    LEVY = "levy"  #: Lévy-walk baseline
-    FRONTIER = "frontier"  #: greedy nearest-frontier baseline
+from chaoswarm.algorithm.modes import Mode
+from chaoswarm.algorithm.params import BASELINE, Params
+from chaoswarm.core.config import (
+    AutopilotConfig,
+    FaultConfig,
+    FaultKind,
+    GnssConfig,
+    GnssPreset,
+    LinkConfig,
+    PhysicsConfig,
+    WindConfig,
+    WindModel,
+    _finite,
+    _nonneg,
+    _positive,
+)
+from chaoswarm.core.errors import ScenarioError
 
 
 class PlantKind(StrEnum):
     GRID = "grid"
     PHYSICS = "physics"
-
-
-class WindModel(StrEnum):
-    NONE = "none"
-    CONSTANT = "constant"
-    GUST = "gust"
-    DRYDEN = "dryden"
-
-
-class GnssPreset(StrEnum):
-    CONSUMER = "consumer"
-    RTK = "rtk"
-    PERFECT = "perfect"
-
-
-class FaultKind(StrEnum):
-    DRONE_LOSS = "drone_loss"
-    GNSS_DROPOUT = "gnss_dropout"
-    LINK_BLACKOUT = "link_blackout"
-
-
-# --- validation helpers -------------------------------------------------------------------------
-
-
-def _finite(
-    key: str, v: float, *, lo: float | None = None, hi: float | None = None, strict_lo: bool = False
-) -> None:
-    if not math.isfinite(v):
-        raise ScenarioError(key, v, "a finite number")
-    if lo is not None and (v <= lo if strict_lo else v < lo):
-        raise ScenarioError(
-            key,
-            v,
-            f"a number {'>' if strict_lo else '>='} {lo:g}"
-            + (f" and <= {hi:g}" if hi is not None else ""),
-        )
-    if hi is not None and v > hi:
-        raise ScenarioError(
-            key, v, f"a number <= {hi:g}" + (f" and >= {lo:g}" if lo is not None else "")
-        )
-
-
-def _positive(key: str, v: float) -> None:
-    _finite(key, v, lo=0.0, strict_lo=True)
-
-
-def _nonneg(key: str, v: float) -> None:
-    _finite(key, v, lo=0.0)
 
 
 # --- sections -----------------------------------------------------------------------------------
@@ -211,126 +167,6 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class PhysicsConfig:
-    physics_hz: int = 240
-    autopilot_hz: int = 48
-    altitude_m: float = 30.0
-    ground_effect: bool = False
-    obstacle_height_m: float = 60.0
-
-    def __post_init__(self) -> None:
-        if self.physics_hz < 1:
-            raise ScenarioError("physics_hz", self.physics_hz, "an integer >= 1")
-        if self.autopilot_hz < 1 or self.physics_hz % self.autopilot_hz:
-            raise ScenarioError(
-                "autopilot_hz",
-                self.autopilot_hz,
-                f"an integer divisor of physics_hz = {self.physics_hz}",
-            )
-        _positive("altitude_m", self.altitude_m)
-        _positive("obstacle_height_m", self.obstacle_height_m)
-
-
-@dataclass(frozen=True, slots=True)
-class WindConfig:
-    model: WindModel = WindModel.NONE
-    speed_mps: float = 0.0  #: mean wind speed (at 6.1 m for Dryden's W20)
-    from_deg: float = 0.0  #: compass bearing the wind blows FROM, degrees
-    gust_amplitude_mps: float = 5.0
-    gust_length_m: float = 50.0
-    gust_start_s: float = 5.0
-    turbulence_airspeed_mps: float = 12.0  #: Dryden's nominal airspeed V
-    shear_exponent: float = 0.0  #: power-law shear α; 0 = off
-    shear_ref_height_m: float = 10.0
-
-    def __post_init__(self) -> None:
-        _nonneg("speed_mps", self.speed_mps)
-        _finite("from_deg", self.from_deg)
-        _nonneg("gust_amplitude_mps", self.gust_amplitude_mps)
-        _positive("gust_length_m", self.gust_length_m)
-        _nonneg("gust_start_s", self.gust_start_s)
-        _positive("turbulence_airspeed_mps", self.turbulence_airspeed_mps)
-        _finite("shear_exponent", self.shear_exponent, lo=0.0, hi=1.0)
-        _positive("shear_ref_height_m", self.shear_ref_height_m)
-
-
-@dataclass(frozen=True, slots=True)
-class GnssConfig:
-    preset: GnssPreset = GnssPreset.CONSUMER
-    sigma_m: float | None = None
-    rate_hz: float | None = None
-    lag_s: float | None = None
-    bias_tau_s: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.sigma_m is not None:
-            _nonneg("sigma_m", self.sigma_m)
-        if self.rate_hz is not None:
-            _positive("rate_hz", self.rate_hz)
-        if self.lag_s is not None:
-            _nonneg("lag_s", self.lag_s)
-        if self.bias_tau_s is not None:
-            _positive("bias_tau_s", self.bias_tau_s)
-
-
-@dataclass(frozen=True, slots=True)
-class LinkConfig:
-    latency_s: float = 0.0
-    jitter_s: float = 0.0
-    loss: float = 0.0
-
-    def __post_init__(self) -> None:
-        _nonneg("latency_s", self.latency_s)
-        _nonneg("jitter_s", self.jitter_s)
-        _finite("loss", self.loss, lo=0.0, hi=1.0)
-        if self.loss >= 1.0:
-            raise ScenarioError("loss", self.loss, "a probability in [0, 1)")
-
-
-@dataclass(frozen=True, slots=True)
-class AutopilotConfig:
-    crab_compensation: bool = True
-    #: onboard collision prevention: cap the approach speed toward each obstacle to what the
-    #: drone can still stop from (like PX4's collision prevention); see docs/sitl.md
-    obstacle_guard: bool = True
-    #: keep the drones inside Ω (and out of holes) by capping the approach speed to the
-    #: boundary, with a margin of 2 m + 3σ of the navigation error; see docs/sitl.md
-    geofence: bool = True
-    #: onboard drone-drone collision prevention: cap the approach speed toward each other
-    #: drone (its relayed telemetry, a moving disc) to the braking speed; on by default like
-    #: the other guards (false: the engine's separation alone, as in the paper); docs/sitl.md
-    neighbour_guard: bool = True
-
-
-@dataclass(frozen=True, slots=True)
-class FaultConfig:
-    kind: FaultKind
-    drone: int | None = None
-    at_s: float | None = None
-    from_s: float | None = None
-    to_s: float | None = None
-
-    def __post_init__(self) -> None:
-        need = {
-            FaultKind.DRONE_LOSS: ("drone", "at_s"),
-            FaultKind.GNSS_DROPOUT: ("drone", "from_s", "to_s"),
-            FaultKind.LINK_BLACKOUT: ("from_s", "to_s"),
-        }[self.kind]
-        for k in ("drone", "at_s", "from_s", "to_s"):
-            v = getattr(self, k)
-            if k in need and v is None:
-                raise ScenarioError(k, None, f"a value (required for kind = {self.kind.value!r})")
-            if k not in need and v is not None:
-                raise ScenarioError(k, v, f"nothing (not used by kind = {self.kind.value!r})")
-            if k != "drone" and v is not None:
-                _nonneg(k, v)
-        if self.drone is not None and self.drone < 0:
-            raise ScenarioError("drone", self.drone, "a drone index >= 0")
-        if self.from_s is not None and self.to_s is not None and self.to_s <= self.from_s:
-            raise ScenarioError("to_s", self.to_s, f"a time > from_s = {self.from_s:g}")
-
-
-@dataclass(frozen=True, slots=True)
 class Scenario:
     """A whole validated scenario. ``source`` is the file it came from (not part of the fingerprint)."""
 
@@ -341,7 +177,9 @@ class Scenario:
     description: str = ""
     mission: MissionConfig = field(default_factory=MissionConfig)
     params: Params = BASELINE
-    engine: Any = None  #: chaoswarm.engine.EngineConstants (typed Any to keep the import lazy)
+    engine: Any = (
+        None  #: chaoswarm.algorithm.engine.EngineConstants (typed Any to keep the import lazy)
+    )
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     wind: WindConfig = field(default_factory=WindConfig)
@@ -560,7 +398,7 @@ def scenario_from_dict(raw: dict[str, Any], *, source: str | None = None) -> Sce
 
 
 def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
-    from .engine import EngineConstants  # the engine owns its constants
+    from chaoswarm.algorithm.engine import EngineConstants  # the engine owns its constants
 
     for k in raw:
         if k not in _TOP:
@@ -583,7 +421,7 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
     if not isinstance(fleet_raw, list) or not fleet_raw:
         raise ScenarioError("fleet", fleet_raw, "at least one [[fleet]] group with count >= 1")
     fleet = tuple(_coerce(FleetConfig, g, f"fleet[{i}]") for i, g in enumerate(fleet_raw))
-    from .airframes import available_airframes
+    from chaoswarm.core.airframes import available_airframes
 
     known = available_airframes()
     for i, g in enumerate(fleet):

@@ -4,14 +4,14 @@ A sweep file (TOML) names a base scenario and a ``[grid]`` of axes, each a dotte
 scenario path with a list of values. The grid is the Cartesian product of the axes
 (the first axis varies slowest). Every point runs every trial in every mode, and trial
 ``i`` uses ``trial_seed(scenario.seed, i)`` at every point, so points differ only by the
-swept values and modes are paired by trial as in :mod:`chaoswarm.experiment`.
+swept values and modes are paired by trial as in :mod:`chaoswarm.evaluation.experiment`.
 
 Every point's scenario is built and validated before anything runs or is written: an
-unknown path or a value the scenario rejects is a :class:`~chaoswarm.errors.ScenarioError`
+unknown path or a value the scenario rejects is a :class:`~chaoswarm.core.errors.ScenarioError`
 naming the sweep file and the path. The runs are tasks for
-:func:`chaoswarm.executor.run_tasks` (local pool or Dask, resumable, failures recorded
+:func:`chaoswarm.evaluation.executor.run_tasks` (local pool or Dask, resumable, failures recorded
 as rows), keyed ``"point=3/trial=1/mode=adaptive"``; each task carries its point's
-:class:`~chaoswarm.scenario.Scenario` and is flown by :func:`chaoswarm.experiment.run_trial`.
+:class:`~chaoswarm.mission.scenario.Scenario` and is flown by :func:`chaoswarm.evaluation.experiment.run_trial`.
 
 Outputs in ``DIR``: ``runs.csv``, ``summary.csv``, heatmaps and degradation curves
 (PNG) and ``report.md``, which says in words where adaptation pays (docs/sweeps.md).
@@ -45,10 +45,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
-from .experiment import METRICS, PHYSICS_METRICS, TrialTask, run_trial
-from .rng import trial_seed
-from .scenario import (
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rng import trial_seed
+from chaoswarm.evaluation.experiment import METRICS, PHYSICS_METRICS, TrialTask, run_trial
+from chaoswarm.mission.scenario import (
     Mode,
     PlantKind,
     Scenario,
@@ -378,7 +378,7 @@ class SweepTask:
 
 
 def run_sweep_task(task: SweepTask) -> dict[str, Any]:
-    """Executor task: fly the trial with :func:`chaoswarm.experiment.run_trial`.
+    """Executor task: fly the trial with :func:`chaoswarm.evaluation.experiment.run_trial`.
 
     The swept values are not in the stored row (they may be arrays, and a row holds
     scalars); :func:`run_sweep` adds them from the task list.
@@ -402,7 +402,7 @@ def sweep_tasks(spec: SweepSpec, points: Sequence[SweepPoint]) -> list[SweepTask
 
 def sweep_fingerprint(spec: SweepSpec, points: Sequence[SweepPoint]) -> str:
     """Identity of a sweep's rows: the grid, the base scenario and every point's scenario."""
-    from .executor import fingerprint_of
+    from chaoswarm.evaluation.executor import fingerprint_of
 
     base = scenario_from_dict(
         apply_overrides(read_toml(spec.base), spec.fixed_overrides()), source=str(spec.base)
@@ -477,7 +477,7 @@ class Comparison:
 
 
 def _compare(a: np.ndarray, f: np.ndarray) -> Comparison | None:
-    from .stats import mann_whitney, pairwise_record, vargha_delaney_a12
+    from chaoswarm.evaluation.stats import mann_whitney, pairwise_record, vargha_delaney_a12
 
     if a.size == 0:
         return None
@@ -549,7 +549,7 @@ def summarise_sweep(
     ``mwu_p``, ``mwu_p_holm`` (Holm over the points), ``a12``, ``wins``, ``losses``, ``ties``.
     Empty (None) where undefined.
     """
-    from .stats import holm
+    from chaoswarm.evaluation.stats import holm
 
     tab = _Table(rows, points)
     metrics = list(SUMMARY_METRICS) + [
@@ -629,11 +629,11 @@ def run_sweep(
     out_dir
         Result directory (created only once every point is valid).
     jobs, scheduler, progress
-        As :func:`chaoswarm.executor.run_tasks`.
+        As :func:`chaoswarm.evaluation.executor.run_tasks`.
     plots
         Write the heatmaps and degradation curves.
     """
-    from .executor import ResultStore, run_tasks
+    from chaoswarm.evaluation.executor import ResultStore, run_tasks
 
     if scheduler is None and jobs is not None and jobs < 1:
         raise ScenarioError("--jobs", jobs, "an integer >= 1")
@@ -698,7 +698,9 @@ def _cell(v: Any) -> Any:
 
 
 def _csv(rows: list[dict[str, Any]], cols: list[str], swept: Sequence[str]) -> str:
-    from .experiment import _csv as experiment_csv  # the same float formatting as trials.csv
+    from chaoswarm.evaluation.experiment import (
+        _csv as experiment_csv,  # the same float formatting as trials.csv
+    )
 
     return experiment_csv([{**r, **{p: _cell(r.get(p)) for p in swept}} for r in rows], cols)
 
@@ -724,7 +726,7 @@ def write_outputs(
     plots: bool = True,
 ) -> None:
     """runs.csv, summary.csv, report.md and (with ``plots``) the heatmap and curve PNGs."""
-    from .io import write_text_atomic
+    from chaoswarm.core.files import write_text_atomic
 
     out_dir = Path(out_dir)
     write_text_atomic(
@@ -856,7 +858,7 @@ def _axis_sentence(axis: Axis, tab: _Table, points: Sequence[SweepPoint]) -> str
 
 def _min_p(n: int) -> float | None:
     """Smallest two-sided Mann–Whitney p possible with n vs n (complete separation)."""
-    from .stats import mann_whitney
+    from chaoswarm.evaluation.stats import mann_whitney
 
     if n < 2:
         return None
@@ -867,7 +869,7 @@ def render_findings(
     spec: SweepSpec, points: Sequence[SweepPoint], rows: list[dict[str, Any]]
 ) -> str:
     """The "Where adaptation pays" section of report.md, in words, from the numbers."""
-    from .stats import holm
+    from chaoswarm.evaluation.stats import holm
 
     modes = [m.value for m in spec.modes]
     tab = _Table(rows, points)
@@ -1051,8 +1053,8 @@ def sweep_plots(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import save_figure_atomic
-    from .stats import mann_whitney
+    from chaoswarm.core.files import save_figure_atomic
+    from chaoswarm.evaluation.stats import mann_whitney
 
     out_dir = Path(out_dir)
     modes = [m.value for m in spec.modes]
@@ -1181,7 +1183,7 @@ def sweep_plots(
 
 
 def _add_args(p: argparse.ArgumentParser) -> None:
-    from .cli import _nonneg_int
+    from chaoswarm.app.cli import _nonneg_int
 
     p.add_argument("sweep", help="sweep file (TOML): base scenario, trials, modes and [grid]")
     p.add_argument("--out", required=True, help="result directory (resumes if it exists)")
@@ -1215,7 +1217,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _register() -> None:
-    from .cli import EXTRA_COMMANDS
+    from chaoswarm.app.cli import EXTRA_COMMANDS
 
     EXTRA_COMMANDS["sweep"] = (
         _add_args,

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ScenarioError
+from chaoswarm.core.errors import ScenarioError
 
 G_MPS2 = 9.80665  #: standard gravity
 AIR_DENSITY_KGPM3 = 1.225  #: ISA sea-level air density

@@ -54,8 +54,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import ChaoswarmError, ScenarioError
-from .io import atomic_write, write_json_atomic
+from chaoswarm.core.errors import ChaoswarmError, ScenarioError
+from chaoswarm.core.files import atomic_write, write_json_atomic
 
 logger = logging.getLogger(__name__)
 

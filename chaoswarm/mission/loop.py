@@ -25,14 +25,14 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ScenarioError
-from .params import Params
-from .plant import Commands, Observation, Plant
-from .result import DroneSummary, Event, MissionResult
-from .rng import Stream, rng_for
-from .scenario import Mode, PlantKind, Scenario
-from .setup import MissionSetup, prepare
-from .territory import CoverageGrid
+from chaoswarm.algorithm.params import Params
+from chaoswarm.algorithm.territory import CoverageGrid
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.plant import Commands, Event, Observation, PlantFactory
+from chaoswarm.core.rng import Stream, rng_for
+from chaoswarm.mission.draw import MissionSetup, prepare
+from chaoswarm.mission.result import DroneSummary, MissionResult
+from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
 
 log = logging.getLogger(__name__)
 
@@ -45,16 +45,12 @@ class Planner(Protocol):
     def drain_events(self) -> list[Event]: ...
 
 
-class PlantFactory(Protocol):
-    def __call__(self, setup: MissionSetup) -> Plant: ...
-
-
 def load_plant_factory(kind: PlantKind) -> PlantFactory:
     """The plant constructor for ``kind``; physics comes by entry point, so pybullet stays unloaded here."""
     if kind is PlantKind.GRID:
-        from .grid_plant import GridPlant
+        from chaoswarm.plants.grid import GridPlant
 
-        return GridPlant.from_setup
+        return GridPlant.from_spec
     eps = entry_points(group="chaoswarm.plants", name=kind.value)
     if not eps:
         raise ScenarioError(
@@ -63,7 +59,7 @@ def load_plant_factory(kind: PlantKind) -> PlantFactory:
             "a plant whose package is installed (pip install -e . registers 'physics')",
         )
     cls = next(iter(eps)).load()
-    return cls.from_setup
+    return cls.from_spec
 
 
 def make_planner(
@@ -76,7 +72,7 @@ def make_planner(
 ) -> Planner:
     """The planner for ``mode``, with its own random stream."""
     if mode in (Mode.ADAPTIVE, Mode.FIXED):
-        from .engine import ChaoticEngine
+        from chaoswarm.algorithm.engine import ChaoticEngine
 
         return ChaoticEngine(
             grid,
@@ -86,13 +82,13 @@ def make_planner(
             setup.altitude_m,
             safe_distance_inflation_m=safe_distance_inflation_m,
         )
-    from .baselines import make_baseline
+    from chaoswarm.algorithm.baselines import make_baseline
 
-    return make_baseline(mode, setup, grid, rng_for(seed, Stream.BASELINE))
+    return make_baseline(mode, setup.plant_spec(), grid, rng_for(seed, Stream.BASELINE))
 
 
 def make_controller(mode: Mode, scenario: Scenario):
-    from .controller import AdaptiveController, FixedController
+    from chaoswarm.algorithm.controller import AdaptiveController, FixedController
 
     if mode is Mode.ADAPTIVE:
         return AdaptiveController(
@@ -110,6 +106,7 @@ def run_mission(
     seed: int | None = None,
     plant: PlantKind | str | None = None,
     setup: MissionSetup | None = None,
+    plant_factory: PlantFactory | None = None,
     on_tick: Callable[[int, int], None] | None = None,
 ) -> MissionResult:
     """Fly one mission and return its result.
@@ -122,7 +119,10 @@ def run_mission(
         Override the scenario's ``mission.mode``, ``seed`` and ``mission.plant``.
     setup
         A prepared territory draw and launch (experiments share one across modes);
-        default: :func:`chaoswarm.setup.prepare` for ``seed``.
+        default: :func:`chaoswarm.mission.draw.prepare` for ``seed``.
+    plant_factory
+        Builds the plant from the draw's :class:`~chaoswarm.core.plant.PlantSpec`; default:
+        the registered plant for ``plant`` (record and replay pass their own).
     on_tick
         Called as ``on_tick(k, n_ticks)`` after each tick (progress bars).
     """
@@ -136,21 +136,21 @@ def run_mission(
     n = fleet.n
     radius = fleet.scan_radius_m
 
-    from .analyser import TerritoryAnalyser
+    from chaoswarm.algorithm.analyser import TerritoryAnalyser
 
     claimed = CoverageGrid(setup.territory, scenario.territory.cell_size_m, n)
-    factory = load_plant_factory(kind)
-    plant_obj = factory(setup)
-    # The grid plant reports the truth, so one grid serves as both; otherwise keep ground truth apart.
+    factory = plant_factory if plant_factory is not None else load_plant_factory(kind)
+    plant_obj = factory(setup.plant_spec())
+    # A plant that reports the truth needs one grid for both; otherwise keep ground truth apart.
     truth_grid = (
         None
-        if kind is PlantKind.GRID
+        if plant_obj.observes_truth
         else CoverageGrid(setup.territory, scenario.territory.cell_size_m, n)
     )
     analyser = TerritoryAnalyser(setup.territory, claimed, slow_period_s=mc.slow_period_s)
     controller = make_controller(mode, scenario)
     # The paper's remedy for positioning error: inflate SAFE_DISTANCE and z by 3σ of the nav solution.
-    nav_sigma_m = float(getattr(plant_obj, "nav_sigma_m", 0.0))
+    nav_sigma_m = float(plant_obj.nav_sigma_m)
     inflate_m = 3.0 * nav_sigma_m if mc.nav_uncertainty_inflation else 0.0
     planner = make_planner(mode, setup, claimed, seed, safe_distance_inflation_m=inflate_m)
 
@@ -204,8 +204,8 @@ def run_mission(
             if on_tick is not None:
                 on_tick(k + 1, n_ticks)
         extra: dict[str, Any] = dict(plant_obj.extra_metrics())
-        events.extend(getattr(plant_obj, "drain_events", lambda: [])())
-        series = dict(getattr(plant_obj, "series", lambda: {})())
+        events.extend(plant_obj.drain_events())
+        series = dict(plant_obj.series())
         if truth_grid is not None:
             series["true_coverage"] = true_cov
     finally:

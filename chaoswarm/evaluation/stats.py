@@ -2,7 +2,7 @@
 
 Every function takes plain 1-D arrays of finite numbers (one value per trial) and
 returns a frozen value object with ``to_json()``. Non-finite values are rejected with a
-:class:`~chaoswarm.errors.ScenarioError`: a failed trial must be filtered (or counted)
+:class:`~chaoswarm.core.errors.ScenarioError`: a failed trial must be filtered (or counted)
 by the caller on purpose, never silently dropped here.
 
 Choices where the paper is silent (documented in docs/statistics.md and tested):
@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats as sps
 
-from .errors import ScenarioError
+from chaoswarm.core.errors import ScenarioError
 
 #: Differences this close to a threshold count as equal to it (floating-point noise).
 _BOUNDARY_EPS = 1e-12

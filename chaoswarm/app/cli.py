@@ -18,7 +18,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, NoReturn
 
-from .errors import ChaoswarmError, ScenarioError
+from chaoswarm.core.errors import ChaoswarmError, ScenarioError
 
 log = logging.getLogger("chaoswarm")
 
@@ -93,10 +93,10 @@ def _check_out(out: Path, marker: str, force: bool) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .io import write_json_atomic
-    from .mission import run_mission
-    from .scenario import Mode, PlantKind, load_scenario
-    from .setup import prepare
+    from chaoswarm.core.files import write_json_atomic
+    from chaoswarm.mission.draw import prepare
+    from chaoswarm.mission.loop import run_mission
+    from chaoswarm.mission.scenario import Mode, PlantKind, load_scenario
 
     scenario = load_scenario(args.scenario)
     mode = _enum(Mode, args.mode, "--mode") if args.mode else scenario.mission.mode
@@ -127,16 +127,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.close()
     write_json_atomic(out / "result.json", result.to_json(), overwrite=args.force)
     if not args.no_plots:
-        from .plots import save_mission_plots
+        from chaoswarm.app.plots import save_mission_plots
 
         save_mission_plots(result, out, overwrite=True)
-        if hasattr(result, "series") and result.plant != "grid":
-            try:
-                plots = entry_points(group="chaoswarm.plots", name=result.plant)
-                for ep in plots:
-                    ep.load()(result, out)
-            except ImportError as e:  # pragma: no cover - optional plots
-                log.warning("physics plots unavailable: %s", e)
+        if result.true_visits is not None:  # a plant whose truth differs from its reports
+            from chaoswarm.app.physics_plots import save_physics_plots
+
+            save_physics_plots(result, out)
     summary = result.summary()
     summary["out_dir"] = str(out)
     if args.json:
@@ -169,11 +166,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from .analyser import TerritoryAnalyser
-    from .controller import AdaptiveController
-    from .scenario import load_scenario
-    from .setup import prepare
-    from .territory import CoverageGrid
+    from chaoswarm.algorithm.analyser import TerritoryAnalyser
+    from chaoswarm.algorithm.controller import AdaptiveController
+    from chaoswarm.algorithm.territory import CoverageGrid
+    from chaoswarm.mission.draw import prepare
+    from chaoswarm.mission.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     setup = prepare(scenario, scenario.seed)
@@ -237,7 +234,7 @@ def cmd_flight_test(args: argparse.Namespace) -> int:
         out_dir=out_dir,
     )
     if out_dir is not None:
-        from .io import write_json_atomic
+        from chaoswarm.core.files import write_json_atomic
 
         write_json_atomic(out_dir / "flight_test.json", out, overwrite=args.force)
     print(json.dumps(out) if args.json else json.dumps(out, indent=2))
@@ -307,7 +304,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _register_extra() -> None:
     """Import the modules whose commands are defined next to their machinery."""
-    for mod in ("chaoswarm.experiment", "chaoswarm.ga", "chaoswarm.compare", "chaoswarm.sweep"):
+    for mod in (
+        "chaoswarm.evaluation.experiment",
+        "chaoswarm.evaluation.ga",
+        "chaoswarm.evaluation.compare",
+        "chaoswarm.evaluation.sweep",
+    ):
         try:
             __import__(mod)
         except ModuleNotFoundError as e:
@@ -346,6 +348,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     # Run the package's module, not this __main__ copy, so registered subcommands are seen.
-    from chaoswarm.cli import main as _main
+    from chaoswarm.app.cli import main as _main
 
     raise SystemExit(_main())

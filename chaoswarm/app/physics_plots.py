@@ -1,6 +1,6 @@
 """PNG plots of a physics-plant mission (matplotlib, Agg backend: headless).
 
-``chaoswarm run`` reaches :func:`save_physics_plots` through the ``chaoswarm.plots`` entry
+``chaoswarm run`` reaches :func:`save_physics_plots` through the ``chaoswarm.app.plots`` entry
 point ``physics`` after the grid-style plots (coverage map, coverage over time, θ(t)),
 so this module adds only what the physics plant knows:
 
@@ -24,9 +24,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from chaoswarm.io import save_figure_atomic
-from chaoswarm.plots import coverage_map
-from chaoswarm.result import MissionResult
+from chaoswarm.app.plots import coverage_map
+from chaoswarm.core.files import save_figure_atomic
+from chaoswarm.mission.result import MissionResult
 
 __all__ = [
     "altitude_track_figure",
@@ -78,7 +78,7 @@ def trajectories_figure(r: MissionResult):
             continue
         ax3.scatter([p[0]], [p[1]], [p[2]], marker=marker, color="r", s=40)
         ax2.plot(p[0], p[1], marker, color="r", ms=8, label=f"{e.kind} (drone {e.drone})")
-    from chaoswarm.plots import _draw_territory
+    from chaoswarm.app.plots import _draw_territory
 
     _draw_territory(ax2, r)
     ax3.set_xlabel("east (m)")

@@ -1,7 +1,7 @@
 """Grid-only against physics: the same trials, seeds and territories on both plants, in both modes.
 
 Every (plant, trial, mode) is one task of the experiment machinery
-(:func:`chaoswarm.experiment.run_trial`), so ``compare`` is parallel, resumable and
+(:func:`chaoswarm.evaluation.experiment.run_trial`), so ``compare`` is parallel, resumable and
 Dask-capable exactly like ``experiment``. Trial i uses ``trial_seed(scenario.seed, i)``
 on both plants, hence the same territory draw and launch; what differs is only the
 vehicle model under the engine.
@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
-from .experiment import (
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.evaluation.experiment import (
     METRICS,
     PHYSICS_METRICS,
     ExperimentReport,
@@ -33,7 +33,7 @@ from .experiment import (
     run_trial,
     summarise,
 )
-from .scenario import Mode, PlantKind, Scenario, load_scenario
+from chaoswarm.mission.scenario import Mode, PlantKind, Scenario, load_scenario
 
 PLANTS = (PlantKind.GRID, PlantKind.PHYSICS)
 
@@ -64,7 +64,7 @@ class CompareReport:
 def _delta(
     rows: list[dict[str, Any]], modes: tuple[str, ...]
 ) -> dict[str, dict[str, dict[str, Any]]]:
-    from .stats import mann_whitney, vargha_delaney_a12
+    from chaoswarm.evaluation.stats import mann_whitney, vargha_delaney_a12
 
     ok = [r for r in rows if r.get("status") == "ok"]
     out: dict[str, dict[str, dict[str, Any]]] = {}
@@ -101,9 +101,9 @@ def run_compare(
     plots: bool = True,
 ) -> CompareReport:
     """Run (or resume) the grid-vs-physics comparison in ``out_dir``."""
-    from .executor import ResultStore, fingerprint_of, run_tasks
-    from .experiment import write_outputs
-    from .io import write_json_atomic
+    from chaoswarm.core.files import write_json_atomic
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, run_tasks
+    from chaoswarm.evaluation.experiment import write_outputs
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
@@ -145,7 +145,7 @@ def run_compare(
         write_outputs(out_dir / plant.value, sub, per_plant[plant.value], plots=plots)
     rep = CompareReport(scenario.name, trials, names, per_plant, _delta(rows, names), run.to_json())
     write_json_atomic(out_dir / "compare.json", rep.to_json(), overwrite=True)
-    from .io import write_text_atomic
+    from chaoswarm.core.files import write_text_atomic
 
     write_text_atomic(out_dir / "compare.md", render_compare(rep), overwrite=True)
     if plots:
@@ -199,8 +199,8 @@ def _plot(out_dir: Path, rows: list[dict[str, Any]], modes: tuple[str, ...]) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import save_figure_atomic
-    from .plots import plot_coverage_band
+    from chaoswarm.app.plots import plot_coverage_band
+    from chaoswarm.core.files import save_figure_atomic
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for plant, ls in (("grid", "-"), ("physics", "--")):
@@ -222,7 +222,7 @@ def _plot(out_dir: Path, rows: list[dict[str, Any]], modes: tuple[str, ...]) -> 
 
 
 def _add_args(p: argparse.ArgumentParser) -> None:
-    from .cli import _nonneg_int
+    from chaoswarm.app.cli import _nonneg_int
 
     p.add_argument("scenario")
     p.add_argument("--trials", type=_nonneg_int("--trials"), required=True)
@@ -255,7 +255,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _register() -> None:
-    from .cli import EXTRA_COMMANDS
+    from chaoswarm.app.cli import EXTRA_COMMANDS
 
     EXTRA_COMMANDS["compare"] = (
         _add_args,

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from chaoswarm.core.plant import Event
+
 #: Keys of the ``--json`` summary that every plant provides (a contract).
 SUMMARY_KEYS = (
     "coverage",
@@ -20,24 +22,6 @@ SUMMARY_KEYS = (
     "seed",
     "duration_s",
 )
-
-
-@dataclass(frozen=True, slots=True)
-class Event:
-    """Something that happened during a mission."""
-
-    t_s: float
-    kind: str  #: "escape", "redirect", "rule", "battery_empty", "crash", ...
-    drone: int | None = None
-    detail: dict[str, Any] = field(default_factory=dict)
-
-    def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"t_s": round(float(self.t_s), 6), "kind": self.kind}
-        if self.drone is not None:
-            out["drone"] = int(self.drone)
-        if self.detail:
-            out.update(self.detail)
-        return out
 
 
 @dataclass(frozen=True, slots=True)

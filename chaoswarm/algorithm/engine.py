@@ -3,7 +3,7 @@
 Every tick, for every drone, vectorised over drones:
 
 1. **Area vector.** Every T_v seconds the unscanned free cells are clustered
-   (:func:`largest_cluster`: the partition of :func:`chaoswarm.clusters.label_clusters`,
+   (:func:`largest_cluster`: the partition of :func:`chaoswarm.algorithm.clusters.label_clusters`,
    i.e. the paper's DBSCAN, computing only the largest centroid) and the shared
    heading φ is re-aimed from the centroid of the active drones at the centroid of the
    largest cluster: v = (cos φ, sin φ).
@@ -34,8 +34,8 @@ Every tick, for every drone, vectorised over drones:
    if more than τ of the active drones sit in already-scanned cells for
    SWARM_STUCK_CONSECUTIVE checks, one :class:`Redirect` is broadcast (then t_r cooldown).
 
-The engine reads only the :class:`~chaoswarm.plant.Observation` and the shared
-:class:`~chaoswarm.territory.CoverageGrid` (marked by the mission loop from reported
+The engine reads only the :class:`~chaoswarm.core.plant.Observation` and the shared
+:class:`~chaoswarm.algorithm.territory.CoverageGrid` (marked by the mission loop from reported
 positions); it never sees the truth and never commands positions. docs/engine.md
 justifies every choice made where the paper is vague.
 
@@ -63,12 +63,11 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .errors import ScenarioError, SimulationFailure
-from .fleet import Fleet
-from .params import Params
-from .plant import Commands, Observation
-from .result import Event
-from .territory import CoverageGrid
+from chaoswarm.algorithm.params import Params
+from chaoswarm.algorithm.territory import CoverageGrid
+from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.fleet import Fleet
+from chaoswarm.core.plant import Commands, Event, Observation
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +108,7 @@ class EngineEvent:
         return out
 
     def to_event(self) -> Event:
-        """The mission-result form (:class:`chaoswarm.result.Event`)."""
+        """The mission-result form (:class:`chaoswarm.mission.result.Event`)."""
         detail = {} if self.target_m is None else {"target_m": list(map(float, self.target_m))}
         return Event(float(self.t_s), self.kind.value, self.drone, detail)
 
@@ -283,7 +282,7 @@ def largest_cluster(
 ) -> LargestCluster | None:
     """The largest 8-connected cluster of ``mask`` and its centroid; None if mask is empty.
 
-    The same partition as :func:`chaoswarm.clusters.label_clusters` (the same
+    The same partition as :func:`chaoswarm.algorithm.clusters.label_clusters` (the same
     ``ndimage.label`` call with the full 3×3 structure, i.e. the paper's DBSCAN with
     eps ∈ [1, 2) cells and min_samples = 1), but only the largest cluster's centroid is
     computed, from row/column projections of its mask: about 3× cheaper on 10⁶ cells
@@ -1025,7 +1024,7 @@ class ChaoticEngine:
         return self._goal_target.copy()
 
     def drain_events(self) -> list[Event]:
-        """Events since the last call, as :class:`chaoswarm.result.Event` (mission Planner API)."""
+        """Events since the last call, as :class:`chaoswarm.mission.result.Event` (mission Planner API)."""
         new = self.events[self._drained :]
         self._drained = len(self.events)
         return [e.to_event() for e in new]

@@ -1,0 +1,1 @@
+"""The paper's algorithm: territory, analyser, controller, chaotic engine, baselines."""

@@ -1,0 +1,16 @@
+"""The ways a swarm can be driven: the paper's two and the classic baselines."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class Mode(StrEnum):
+    """How the swarm is driven."""
+
+    ADAPTIVE = "adaptive"  #: chaotic engine + adaptive controller (the paper's method)
+    FIXED = "fixed"  #: chaotic engine with the Table 1 baseline θ, no adaptation
+    LAWNMOWER = "lawnmower"  #: boustrophedon baseline
+    RANDOM = "random"  #: random-walk baseline
+    LEVY = "levy"  #: Lévy-walk baseline
+    FRONTIER = "frontier"  #: greedy nearest-frontier baseline

@@ -1,0 +1,1 @@
+"""Experiments, statistics, the GA, grid-vs-physics comparisons and sweeps."""

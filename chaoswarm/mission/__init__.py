@@ -1,0 +1,1 @@
+"""Scenario files, the per-trial draw, the mission loop and its results."""

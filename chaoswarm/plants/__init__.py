@@ -1,0 +1,1 @@
+"""The kinematic grid plant and the rotary-wing energy model."""
