@@ -25,8 +25,8 @@ hover force), called the same way as the swarm calls them (positional client id)
 Sleeping is disabled in both, as in MultirotorSwarm (a body at rest would be cheaper for
 Bullet and flatter the bare figure).
 
-Prints JSON: ``{"drones", "drone_steps_per_s", "bare_pybullet_drone_steps_per_s", "ratio",
-"rtf", ...}`` plus a per-component cost breakdown (µs per autopilot tick), the swarm's own
+Prints JSON: ``{"drones", "drone_steps_per_s", "bare_pybullet_drone_steps_per_s", "ratio"
+(the median of the interleaved paired ratios), "ratio_min", "ratio_max", "ratio_iqr", "rtf", ...}`` plus a per-component cost breakdown (µs per autopilot tick), the swarm's own
 overhead per physics step, a physics-only ratio, and the load average before and after
 (the machine may be shared: say so when quoting the figures).
 """
@@ -246,19 +246,34 @@ def run(
     wind_model: str = "constant",
     aero_every: int | None = None,
     seed: int = 0,
-    repeat: int = 3,
+    repeat: int = 7,
     nav: str = "plant",
 ) -> dict[str, Any]:
-    """Both measurements, interleaved (bare, full) ``repeat`` times; the best of each is kept.
+    """Both measurements, interleaved ``repeat`` times in alternating order; paired ratios.
 
-    Best-of-R is the usual estimate of the cost on a shared machine (timeit does the
-    same): other processes can only add time.
+    Each repeat times the bare loop and the full stack back to back (bare first on even
+    repeats, full first on odd ones), so both sides of one ratio see the same load. The
+    headline ``ratio`` is the median of the ``repeat`` paired ratios, with their spread
+    (``ratio_min``, ``ratio_max``, ``ratio_iqr``): on a shared machine a best-of-R of each
+    side taken at different moments could pair a quiet bare run with a busy full one.
+    The best run of each side is kept for the per-component breakdown.
     """
     load_before = os.getloadavg()[0]
     bare_runs, full_runs = [], []
-    for _ in range(repeat):
-        bare_runs.append(bare_pybullet(n, model, seconds))
-        full_runs.append(full_stack(n, model, seconds, wind_model, aero_every, seed, nav))
+    for k in range(repeat):
+        if k % 2 == 0:
+            bare_runs.append(bare_pybullet(n, model, seconds))
+            full_runs.append(full_stack(n, model, seconds, wind_model, aero_every, seed, nav))
+        else:
+            full_runs.append(full_stack(n, model, seconds, wind_model, aero_every, seed, nav))
+            bare_runs.append(bare_pybullet(n, model, seconds))
+    paired = np.array(
+        [
+            (f["steps"] / f["wall_s"]) / (b["steps"] / b["wall_s"])
+            for b, f in zip(bare_runs, full_runs, strict=True)
+        ]
+    )
+    q1, q3 = np.percentile(paired, [25, 75])
     bare = min(bare_runs, key=lambda r: r["wall_s"] / r["steps"])
     ap_every = PHYSICS_HZ // AUTOPILOT_HZ
     full = min(full_runs, key=lambda r: r["wall_s"] / r["steps"])
@@ -272,7 +287,11 @@ def run(
         "drones": n,
         "drone_steps_per_s": full_rate,
         "bare_pybullet_drone_steps_per_s": bare_rate,
-        "ratio": full_rate / bare_rate,
+        "ratio": float(np.median(paired)),
+        "ratio_min": float(paired.min()),
+        "ratio_max": float(paired.max()),
+        "ratio_iqr": float(q3 - q1),
+        "ratio_of_best_runs": full_rate / bare_rate,
         "rtf": sim_s / full["wall_s"],
         "bare_rtf": bare["steps"] / PHYSICS_HZ / bare["wall_s"],
         "model": model,
@@ -284,10 +303,7 @@ def run(
         "nav": nav,
         "sim_seconds": sim_s,
         "repeat": repeat,
-        "ratios_all": [
-            (n * f["steps"] / f["wall_s"]) / (n * b["steps"] / b["wall_s"])
-            for b, f in zip(bare_runs, full_runs, strict=True)
-        ],
+        "ratios_all": [float(r) for r in paired],
         # The swarm alone (its steps and state reads, no autopilot/GNSS/wind), from the
         # breakdown: bare time for the same steps over the swarm's time.
         "physics_only_ratio": bare_tick_us / swarm_us,
@@ -324,7 +340,9 @@ def main(argv: list[str] | None = None) -> int:
         help="plant: the physics plant's onboard navigation; raw: the lagged fixes (stress)",
     )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs of each")
+    ap.add_argument(
+        "--repeat", type=int, default=7, help="paired (bare, full) repeats; the median ratio"
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON line only")
     args = ap.parse_args(argv)
     if args.drones < 1 or args.seconds <= 0 or args.repeat < 1:
