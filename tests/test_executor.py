@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.files import csv_text
 from chaoswarm.evaluation.executor import (
     ExecutorError,
     ResultStore,
@@ -78,11 +79,18 @@ def make_tasks(n: int = 12, sleep_s: float = 0.01, fail: int | None = 7) -> list
     ]
 
 
+def table(store: ResultStore) -> bytes:
+    """The store's rows as CSV: reserved columns, then the others by first appearance."""
+    rows = store.rows()
+    cols = ["key", "status", "error"]
+    cols += [c for c in dict.fromkeys(k for r in rows for k in r) if c not in cols]
+    return csv_text(rows, cols).encode()
+
+
 def run(tmp: Path, name: str, tasks, **kw):
     store = ResultStore(tmp / name, FP)
     report = run_tasks(toy_fn, tasks, store=store, progress=False, **kw)
-    store.write_table(tmp / name / "trials.csv")
-    return store, report, (tmp / name / "trials.csv").read_bytes()
+    return store, report, table(store)
 
 
 @pytest.fixture(scope="module")
@@ -157,14 +165,12 @@ def test_resume_after_half_run(tmp_path, reference) -> None:
     assert (third.n_run, third.executor) == (0, "none")
 
 
-def test_retry_failed_reruns_only_failures(tmp_path) -> None:
+def test_failed_rows_are_kept_on_resume(tmp_path) -> None:
     tasks = make_tasks(4, fail=1)
     run(tmp_path, "retry", tasks, jobs=1)
     fixed = make_tasks(4, fail=None)
     _, kept, _ = run(tmp_path, "retry", fixed, jobs=1)
     assert kept.n_run == 0 and kept.n_failed == 1  # deterministic failure is kept
-    _, again, _ = run(tmp_path, "retry", fixed, jobs=1, retry_failed=True)
-    assert again.n_run == 1 and again.n_failed == 0
 
 
 def test_ctrl_c_in_process_leaves_only_whole_rows(tmp_path, reference) -> None:
@@ -212,15 +218,13 @@ def test_progress_bar_on_stderr(tmp_path, capsys) -> None:
     assert capsys.readouterr().err == ""
 
 
-def test_write_table_with_chosen_columns_and_order(tmp_path) -> None:
+def test_rows_in_chosen_order_as_csv(tmp_path) -> None:
     store = ResultStore(tmp_path / "cols", FP)
     tasks = make_tasks(4, fail=None)
     run_tasks(toy_fn, tasks, store=store, jobs=1, progress=False)
-    path = store.write_table(
-        tmp_path / "cols" / "t.csv", ["key", "trial", "missing"], order=[tasks[2].key, tasks[0].key]
-    )
+    rows = store.rows([tasks[2].key, tasks[0].key])
     assert (
-        path.read_text()
+        csv_text(rows, ["key", "trial", "missing"])
         == "key,trial,missing\ntrial=1/mode=adaptive,1,\ntrial=0/mode=adaptive,0,\n"
     )
 
@@ -304,15 +308,6 @@ def test_bad_arguments(tmp_path) -> None:
     with pytest.raises(ExecutorError, match="pickle"):
         run_tasks(lambda t: {}, [ToyTask(0, "a")], store=store, jobs=1, progress=False)
     assert len(store) == 0
-
-
-def test_parquet_table_matches_csv(tmp_path) -> None:
-    pq = pytest.importorskip("pyarrow.parquet")
-    store = ResultStore(tmp_path / "pq", FP)
-    run_tasks(toy_fn, make_tasks(4, fail=1), store=store, jobs=1, progress=False)
-    table = pq.read_table(store.write_table(tmp_path / "pq" / "trials.parquet")).to_pylist()
-    cols = store.columns()
-    assert table == [{c: r.get(c) for c in cols} for r in store.rows()]  # missing cells: null
 
 
 if __name__ == "__main__":  # the child of test_sigkill_mid_run_then_resume

@@ -1,11 +1,14 @@
-"""Atomic, never-overwriting result writers (JSON, CSV, PNG)."""
+"""Atomic, never-overwriting result writers (JSON, CSV, PNG) and output-folder checks."""
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
+import re
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,3 +55,72 @@ def write_json_atomic(path: Path, obj: Any, *, overwrite: bool = False) -> Path:
 def save_figure_atomic(path: Path, fig: Any, *, overwrite: bool = False, dpi: int = 120) -> Path:
     """Save a matplotlib figure as PNG atomically."""
     return atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=dpi), overwrite=overwrite)
+
+
+class OutputDirError(ChaoswarmError):
+    """An output folder cannot be created or written."""
+
+
+def csv_text(rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> str:
+    """``rows`` as CSV text with a header of ``cols`` (``\\n`` line ends).
+
+    A missing or None cell is empty, a float is written by ``repr`` (round-trips exactly),
+    other values by ``str``; keys of a row not in ``cols`` are left out.
+    """
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        w.writerow([_cell(r.get(k)) for k in cols])
+    return buf.getvalue()
+
+
+def _cell(v: Any) -> Any:
+    if v is None:
+        return ""
+    return repr(v) if isinstance(v, float) else v
+
+
+def write_csv_atomic(
+    path: Path, rows: Sequence[Mapping[str, Any]], cols: Sequence[str], *, overwrite: bool = False
+) -> Path:
+    """Write ``rows`` as CSV (see :func:`csv_text`) to ``path`` atomically."""
+    return write_text_atomic(path, csv_text(rows, cols), overwrite=overwrite)
+
+
+def check_writable_dir(path: Path) -> None:
+    """Raise :class:`OutputDirError` unless ``path`` is, or can be created as, a writable folder.
+
+    Nothing is left behind: the first existing ancestor is probed by creating and removing
+    a temporary folder in it, which also catches read-only file systems and ``/proc``.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputDirError(f"{path} exists and is not a folder; use another --out")
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    probe = probe if str(probe) else Path(".")
+    if not probe.is_dir():
+        raise OutputDirError(
+            f"{path} goes through {probe}, which is not a folder; use another --out"
+        )
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".chaoswarm-probe-", dir=probe))
+    except OSError as e:
+        raise OutputDirError(
+            f"cannot write {path}: {probe} is not writable ({e.strerror or e}); use another --out"
+        ) from None
+
+
+def safe_name(text: str, fallback: str = "run") -> str:
+    """``text`` as one safe folder name: letters, digits, ``.``, ``_``, ``-``; no leading dot.
+
+    ``"/abs/escaped"`` gives ``"abs_escaped"``, ``"../../up"`` gives ``"up"``, a newline an
+    underscore, so a default output folder always stays inside its parent.
+    """
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._-")
+    s = re.sub(r"\.{2,}", ".", s)
+    return s[:120] or fallback

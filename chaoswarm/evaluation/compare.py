@@ -13,9 +13,6 @@ samples with its A12 (P(physics > grid)).
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,17 +20,20 @@ from typing import Any
 import numpy as np
 
 from chaoswarm.core.errors import ScenarioError
+from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
 from chaoswarm.evaluation.experiment import (
     METRICS,
     PHYSICS_METRICS,
     ExperimentReport,
     _tasks,
     _with_task_fields,
-    parse_modes,
+    experiment_shape,
     run_trial,
     summarise,
+    trial_seeds,
+    validate_draws,
 )
-from chaoswarm.mission.scenario import Mode, PlantKind, Scenario, load_scenario
+from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
 
 PLANTS = (PlantKind.GRID, PlantKind.PHYSICS)
 
@@ -97,20 +97,31 @@ def run_compare(
     out_dir: Path,
     jobs: int | None = None,
     scheduler: str | None = None,
+    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
     progress: bool = False,
     plots: bool = True,
+    force: bool = False,
 ) -> CompareReport:
-    """Run (or resume) the grid-vs-physics comparison in ``out_dir``."""
-    from chaoswarm.core.files import write_json_atomic
-    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, run_tasks
+    """Run (or resume) the grid-vs-physics comparison in ``out_dir``.
+
+    Checks and the shape rule are those of :func:`chaoswarm.evaluation.experiment.run_experiment`.
+    """
+    from chaoswarm.core.files import write_json_atomic, write_text_atomic
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, preflight, run_tasks
     from chaoswarm.evaluation.experiment import write_outputs
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
+    if len(set(modes)) != len(modes):
+        raise ScenarioError("--modes", [m.value for m in modes], "distinct modes")
+    preflight(jobs=jobs, scheduler=scheduler, timeout_s=scheduler_timeout_s)
+    validate_draws(scenario, trial_seeds(scenario, trials))
     store = ResultStore(
         out_dir,
         fingerprint_of({"kind": "compare", "scenario": scenario.fingerprint()}),
         meta={"kind": "compare", "scenario": scenario.name, "source": scenario.source},
+        shape=experiment_shape(trials, modes),
+        force=force,
     )
     tasks = _tasks(scenario, trials, modes, PLANTS)
     run = run_tasks(
@@ -119,6 +130,7 @@ def run_compare(
         store=store,
         jobs=jobs,
         scheduler=scheduler,
+        scheduler_timeout_s=scheduler_timeout_s,
         progress=progress,
         desc=f"{scenario.name} grid vs physics",
     )
@@ -145,11 +157,11 @@ def run_compare(
         write_outputs(out_dir / plant.value, sub, per_plant[plant.value], plots=plots)
     rep = CompareReport(scenario.name, trials, names, per_plant, _delta(rows, names), run.to_json())
     write_json_atomic(out_dir / "compare.json", rep.to_json(), overwrite=True)
-    from chaoswarm.core.files import write_text_atomic
-
     write_text_atomic(out_dir / "compare.md", render_compare(rep), overwrite=True)
     if plots:
-        _plot(out_dir, rows, names)
+        from chaoswarm.evaluation.plots import compare_plot
+
+        compare_plot(out_dir, rows, names)
     return rep
 
 
@@ -191,77 +203,3 @@ def render_compare(rep: CompareReport) -> str:
             out += ["", "Physics only: " + ", ".join(f"{k} {v:.3g}" for k, v in extra.items())]
         out.append("")
     return "\n".join(out) + "\n"
-
-
-def _plot(out_dir: Path, rows: list[dict[str, Any]], modes: tuple[str, ...]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from chaoswarm.app.plots import plot_coverage_band
-    from chaoswarm.core.files import save_figure_atomic
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for plant, ls in (("grid", "-"), ("physics", "--")):
-        for m in modes:
-            sub = [
-                r
-                for r in rows
-                if r.get("status") == "ok" and r["plant"] == plant and r["mode"] == m
-            ]
-            plot_coverage_band(ax, sub, label=f"{plant} · {m}", ls=ls, alpha=0.15)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("mean coverage (%), 95% CI")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    ax.set_title("coverage vs time: grid against physics")
-    fig.tight_layout()
-    save_figure_atomic(out_dir / "coverage_vs_time.png", fig, overwrite=True)
-    plt.close(fig)
-
-
-def _add_args(p: argparse.ArgumentParser) -> None:
-    from chaoswarm.app.cli import _nonneg_int
-
-    p.add_argument("scenario")
-    p.add_argument("--trials", type=_nonneg_int("--trials"), required=True)
-    p.add_argument("--modes", default="adaptive,fixed")
-    p.add_argument("--jobs", type=_nonneg_int("--jobs"))
-    p.add_argument("--scheduler")
-    p.add_argument("--out", required=True)
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--json", action="store_true")
-
-
-def cmd_compare(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
-    rep = run_compare(
-        scenario,
-        trials=args.trials,
-        modes=parse_modes(args.modes),
-        out_dir=Path(args.out),
-        jobs=args.jobs,
-        scheduler=args.scheduler,
-        progress=sys.stderr.isatty() and not args.json,
-        plots=not args.no_plots,
-    )
-    if args.json:
-        print(json.dumps(rep.to_json()))
-    else:
-        sys.stdout.write(render_compare(rep))
-        print(f"wrote {args.out}/compare.json, compare.md, grid/ and physics/ tables and plots")
-    return 0
-
-
-def _register() -> None:
-    from chaoswarm.app.cli import EXTRA_COMMANDS
-
-    EXTRA_COMMANDS["compare"] = (
-        _add_args,
-        cmd_compare,
-        "the same trials on the grid and the physics plant",
-    )
-
-
-_register()

@@ -25,7 +25,7 @@ configuration; opening the directory with a different fingerprint raises
 
 Failures: an exception raised by ``fn`` becomes a row with ``status="failed"`` and
 ``error="Type: message"`` (one line), and the other tasks go on; such rows are kept on
-resume (``fn`` is deterministic, so it would fail again) unless ``retry_failed=True``.
+resume (``fn`` is deterministic, so it would fail again).
 Failures of the machinery itself (a worker process died, the task could not be pickled
 or imported on a Dask worker) are not written as rows: :func:`run_tasks` raises
 :class:`ExecutorError` after saving every row that did finish, so a rerun resumes.
@@ -33,19 +33,20 @@ or imported on a Dask worker) are not written as rows: :func:`run_tasks` raises
 
 from __future__ import annotations
 
-import csv
 import functools
 import hashlib
 import json
 import logging
+import math
 import multiprocessing
 import os
 import pickle
+import re
 import sys
 import tempfile
 import time
 import traceback
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -55,7 +56,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from chaoswarm.core.errors import ChaoswarmError, ScenarioError
-from chaoswarm.core.files import atomic_write, write_json_atomic
+from chaoswarm.core.files import write_json_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -68,6 +69,12 @@ _MANIFEST = "manifest.json"
 _ROWS = ".rows"
 _FORMAT = "chaoswarm.results/1"
 _MAX_ERROR_CHARS = 400
+#: How long a Dask cluster may have no worker before a run gives up, s (``--scheduler-timeout-s``).
+DEFAULT_SCHEDULER_TIMEOUT_S = 60.0
+#: How often the Dask run looks at the cluster's workers, s.
+_WATCH_PERIOD_S = 1.0
+#: How often "still waiting for a worker" is repeated, s.
+_WAIT_NOTICE_S = 10.0
 
 
 class ExecutorError(ChaoswarmError, RuntimeError):
@@ -121,6 +128,13 @@ class ResultStore:
         directory whose manifest has another fingerprint raises :class:`StoreMismatchError`.
     meta
         JSON-able description stored in the manifest for people; not compared.
+    shape
+        What the rows of this run span besides the fingerprint, e.g. ``{"trials": 4,
+        "modes": ["adaptive", "fixed"]}``, kept in the manifest. A store may only grow:
+        reopening it with a shape that differs other than by larger integers (more
+        trials) raises :class:`StoreMismatchError` unless ``force``.
+    force
+        Accept any shape (the outputs written from this run replace the old ones).
 
     Notes
     -----
@@ -129,14 +143,20 @@ class ResultStore:
     """
 
     def __init__(
-        self, directory: Path | str, fingerprint: str, *, meta: Mapping[str, Any] | None = None
+        self,
+        directory: Path | str,
+        fingerprint: str,
+        *,
+        meta: Mapping[str, Any] | None = None,
+        shape: Mapping[str, Any] | None = None,
+        force: bool = False,
     ) -> None:
         if not isinstance(fingerprint, str) or not fingerprint:
             raise ScenarioError("fingerprint", fingerprint, "a non-empty string")
         self._dir = Path(directory)
         self._fp = fingerprint
         self._rows_dir = self._dir / _ROWS
-        self._open_manifest(dict(meta or {}))
+        self._open_manifest(dict(meta or {}), None if shape is None else dict(shape), force)
         self._rows_dir.mkdir(exist_ok=True)
         # key -> (index in the task list of the run that wrote it, row)
         self._cache: dict[str, tuple[int, Row]] = {}
@@ -150,8 +170,11 @@ class ResultStore:
     def fingerprint(self) -> str:
         return self._fp
 
-    def _open_manifest(self, meta: dict[str, Any]) -> None:
+    def _open_manifest(
+        self, meta: dict[str, Any], shape: dict[str, Any] | None, force: bool
+    ) -> None:
         path = self._dir / _MANIFEST
+        record = {"format": _FORMAT, "fingerprint": self._fp, "meta": meta, "shape": shape}
         if path.exists():
             try:
                 found = json.loads(path.read_text(encoding="utf-8"))
@@ -165,13 +188,23 @@ class ResultStore:
                     f"{self._dir} was made by a different scenario (fingerprint {str(old)[:12]}… "
                     f"≠ {self._fp[:12]}…); use a new --out or delete it"
                 )
+            old_shape = found.get("shape")
+            if shape is None or old_shape == shape:
+                return
+            why = None if old_shape is None or force else _shrinks(old_shape, shape)
+            if why is not None:
+                raise StoreMismatchError(
+                    f"{self._dir} holds a finished result of another shape ({why}); it may only "
+                    "grow: use another --out or --force to replace it"
+                )
+            write_json_atomic(path, record, overwrite=True)
             return
         if self._rows_dir.is_dir() and any(self._rows_dir.glob("*.json")):
             raise StoreMismatchError(
                 f"{self._dir} has result rows but no {_MANIFEST}; use a new --out or delete it"
             )
         self._dir.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(path, {"format": _FORMAT, "fingerprint": self._fp, "meta": meta})
+        write_json_atomic(path, record)
 
     def _load(self) -> None:
         for tmp in self._rows_dir.glob(".*.tmp"):  # a write cut short by a kill
@@ -246,50 +279,15 @@ class ResultStore:
         items = sorted(self._cache.items(), key=lambda kv: (kv[1][0], kv[0]))
         return [dict(row) for _, (_, row) in items]
 
-    def columns(self, order: Sequence[str] | None = None) -> list[str]:
-        """The reserved columns, then every other column in order of first appearance."""
-        cols = list(RESERVED_COLUMNS)
-        seen = set(cols)
-        for row in self.rows(order):
-            for c in row:
-                if c not in seen:
-                    seen.add(c)
-                    cols.append(c)
-        return cols
 
-    def write_table(
-        self,
-        path: Path | str,
-        columns: Sequence[str] | None = None,
-        *,
-        order: Sequence[str] | None = None,
-    ) -> Path:
-        """Write the rows as a table, atomically, replacing an older table.
-
-        Parameters
-        ----------
-        path
-            ``*.csv`` (csv module, ``\\n`` line ends, missing/None cells empty, floats by
-            ``repr``) or ``*.parquet`` (needs pyarrow).
-        columns
-            Columns in order; default :meth:`columns`. A row lacking a column leaves it empty.
-        order
-            Task keys in the wanted row order; default the stored task index order.
-        """
-        path = Path(path)
-        rows = self.rows(order)
-        cols = list(columns) if columns is not None else self.columns(order)
-        if path.suffix == ".parquet":
-            return _write_parquet(path, rows, cols)
-
-        def write(tmp: Path) -> None:
-            with tmp.open("w", encoding="utf-8", newline="") as f:
-                w = csv.writer(f, lineterminator="\n")
-                w.writerow(cols)
-                for row in rows:
-                    w.writerow(["" if row.get(c) is None else row[c] for c in cols])
-
-        return atomic_write(path, write, overwrite=True)
+def _shrinks(old: Mapping[str, Any], new: Mapping[str, Any]) -> str | None:
+    """Why ``new`` is not ``old`` grown (an integer may increase, nothing else may change)."""
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        grows = isinstance(a, int) and isinstance(b, int) and b >= a
+        if a != b and not grows:
+            return f"{k} {json.dumps(a)} → {json.dumps(b)}"
+    return None
 
 
 def _fsync_dir(directory: Path) -> None:
@@ -304,18 +302,6 @@ def _fsync_dir(directory: Path) -> None:
         pass
     finally:
         os.close(fd)
-
-
-def _write_parquet(path: Path, rows: list[Row], cols: list[str]) -> Path:
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError as e:
-        raise ScenarioError(
-            "table path", str(path), "a .csv path (pyarrow is not installed)"
-        ) from e
-    table = pa.table({c: [row.get(c) for row in rows] for c in cols})
-    return atomic_write(path, lambda tmp: pq.write_table(table, tmp), overwrite=True)
 
 
 # ------------------------------------------------------------------- running a task
@@ -408,9 +394,9 @@ def run_tasks(
     store: ResultStore,
     jobs: int | None = None,
     scheduler: str | None = None,
+    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
     progress: bool = True,
     desc: str = "",
-    retry_failed: bool = False,
 ) -> RunReport:
     """Run every task whose key is not yet in ``store``; return all rows in task order.
 
@@ -427,76 +413,46 @@ def run_tasks(
         Local worker processes; default ``os.cpu_count()``; 1 runs in this process.
         Ignored when ``scheduler`` is given.
     scheduler
-        Address of a running Dask scheduler, ``"tcp://HOST:PORT"`` (``"HOST:PORT"`` means
-        tcp). The workers must have chaoswarm and ``fn``'s module importable.
+        Address of a running Dask scheduler (see :func:`parse_scheduler`). The workers
+        must have chaoswarm and ``fn``'s module importable.
+    scheduler_timeout_s
+        How long the cluster may have no worker (at the start or after losing them all)
+        before the run gives up, s. Waiting is logged (``logging`` WARNING, on stderr in
+        the CLI), as are lost workers and the tasks the scheduler resubmits.
     progress
         Show a tqdm bar on stderr (with ETA).
     desc
         Label of the bar.
-    retry_failed
-        Rerun tasks whose stored row is a failure.
 
     Raises
     ------
     ScenarioError
-        Bad ``jobs``, duplicate or malformed task keys.
+        Bad ``jobs`` or ``scheduler``, duplicate or malformed task keys.
     ExecutorError
-        ``fn`` or a task cannot be pickled, a worker died (:class:`WorkerLostError`), or
-        the Dask scheduler cannot be reached. Finished rows are saved first.
+        ``fn`` or a task cannot be pickled, a worker died (:class:`WorkerLostError`), the
+        Dask scheduler cannot be reached or has no worker for ``scheduler_timeout_s``.
+        Finished rows are saved first.
     KeyboardInterrupt
         Re-raised after cancelling pending work; finished rows are saved, none is partial.
     """
-    from tqdm import tqdm  # imported here: the CLI loads this module for every command
-
     t0 = time.perf_counter()
     tasks = list(tasks)
     keys = _check_keys(tasks)
     if scheduler is None:
-        if jobs is None:
-            jobs = os.cpu_count() or 1
-        if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-            raise ScenarioError("jobs", jobs, "an integer >= 1")
-    done = store.done_keys(include_failed=not retry_failed)
+        jobs = _check_jobs(os.cpu_count() or 1 if jobs is None else jobs)
+    done = store.done_keys()
     todo = [(i, t) for i, t in enumerate(tasks) if t.key not in done]
     if todo:
         _check_picklable(fn, todo[0][1])
-
-    bar = tqdm(
-        total=len(tasks),
-        initial=len(tasks) - len(todo),
-        desc=desc or None,
-        unit="task",
-        file=sys.stderr,
-        disable=not progress,
-        dynamic_ncols=True,
+    executor, workers = _dispatch(
+        functools.partial(_execute, fn),
+        todo,
+        store,
+        jobs=jobs,
+        scheduler=scheduler,
+        timeout_s=scheduler_timeout_s,
+        bar=_bar(len(tasks), len(tasks) - len(todo), desc, progress),
     )
-
-    def record(index: int, outcome: tuple[Row, str | None]) -> None:
-        row, tb = outcome
-        store.put(row["key"], row, index=index, tb=tb)
-        if row["status"] == STATUS_FAILED:
-            logger.warning("task %s failed: %s", row["key"], row["error"])
-            logger.debug("task %s traceback:\n%s", row["key"], tb)
-        bar.update(1)
-
-    call = functools.partial(_execute, fn)
-    executor, workers = "none", 0
-    try:
-        if not todo:
-            pass
-        elif scheduler is not None:
-            executor = "dask"
-            workers = _run_dask(call, todo, scheduler, record)
-        elif jobs == 1:
-            executor, workers = "inprocess", 1
-            for i, t in todo:
-                record(i, call(t))
-        else:
-            executor, workers = "pool", min(jobs, len(todo))
-            _run_pool(call, todo, workers, record)
-    finally:
-        bar.close()
-
     rows = tuple(store.rows(keys))
     n_ok = sum(r.get("status") == STATUS_OK for r in rows)
     return RunReport(
@@ -510,6 +466,130 @@ def run_tasks(
         workers=workers,
         rows=rows,
     )
+
+
+def _bar(total: int, initial: int, desc: str, progress: bool) -> Any:
+    from tqdm import tqdm  # imported here: the CLI loads this module for every command
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc=desc or None,
+        unit="task",
+        file=sys.stderr,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+
+
+def _dispatch(
+    call: Callable[[Any], tuple[Row, str | None]],
+    todo: list[tuple[int, Any]],
+    store: ResultStore,
+    *,
+    jobs: int | None,
+    scheduler: str | None,
+    timeout_s: float,
+    bar: Any,
+) -> tuple[str, int]:
+    """Run ``todo`` on the chosen executor, storing each row as it comes; (executor, workers)."""
+
+    def record(index: int, outcome: tuple[Row, str | None]) -> None:
+        row, tb = outcome
+        store.put(row["key"], row, index=index, tb=tb)
+        if row["status"] == STATUS_FAILED:
+            logger.warning("task %s failed: %s", row["key"], row["error"])
+            logger.debug("task %s traceback:\n%s", row["key"], tb)
+        bar.update(1)
+
+    try:
+        if not todo:
+            return "none", 0
+        if scheduler is not None:
+            return "dask", _run_dask(call, todo, parse_scheduler(scheduler), timeout_s, record)
+        if jobs == 1:
+            for i, t in todo:
+                record(i, call(t))
+            return "inprocess", 1
+        workers = min(int(jobs or 1), len(todo))
+        _run_pool(call, todo, workers, record)
+        return "pool", workers
+    finally:
+        bar.close()
+
+
+def _check_jobs(jobs: Any) -> int:
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ScenarioError("--jobs", jobs, "an integer >= 1")
+    return jobs
+
+
+def _check_timeout(timeout_s: Any) -> float:
+    ok = isinstance(timeout_s, int | float) and not isinstance(timeout_s, bool)
+    if not ok or not math.isfinite(timeout_s) or timeout_s <= 0:
+        raise ScenarioError("--scheduler-timeout-s", timeout_s, "a number of seconds > 0")
+    return float(timeout_s)
+
+
+#: Schemes of Dask's comms that a scheduler can listen on.
+_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+_HOST_PORT = re.compile(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})")
+
+
+def parse_scheduler(address: str) -> str:
+    """The Dask scheduler address ``address`` in full (``"HOST:PORT"`` means tcp), or raise.
+
+    Accepted: ``SCHEME://HOST:PORT`` with a scheme of Dask's comms (tcp, tls, ws, wss, ucx)
+    and a port in 1–65535, or ``inproc://…`` (a scheduler in this process, for tests).
+
+    Raises
+    ------
+    ScenarioError
+        Anything else (``"not a url"``, ``"http://127.0.0.1:1"``), naming ``--scheduler``.
+    """
+    allowed = "a Dask scheduler address tcp://HOST:PORT (or tls://, ws://, wss://, ucx://)"
+    text = address.strip() if isinstance(address, str) else ""
+    if text.startswith("inproc://") and len(text) > len("inproc://"):
+        return text
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    m = _HOST_PORT.fullmatch(rest)
+    if scheme not in _SCHEMES or m is None or not 1 <= int(m[2]) <= 65535:
+        raise ScenarioError("--scheduler", address, allowed)
+    return f"{scheme}://{rest}"
+
+
+def preflight(*, jobs: int | None, scheduler: str | None, timeout_s: float) -> None:
+    """Check the executor settings before anything is written.
+
+    ``jobs`` must be >= 1 (or None), ``timeout_s`` > 0, and a ``scheduler`` well formed and
+    reachable within ``min(timeout_s, 10)`` s (the connection is closed again).
+
+    Raises
+    ------
+    ScenarioError
+        A malformed ``jobs``, ``timeout_s`` or ``scheduler``.
+    ExecutorError
+        The scheduler cannot be reached.
+    """
+    timeout_s = _check_timeout(timeout_s)
+    if scheduler is None:
+        if jobs is not None:
+            _check_jobs(jobs)
+        return
+    _connect(parse_scheduler(scheduler), min(timeout_s, 10.0)).close()
+
+
+def _connect(address: str, timeout_s: float) -> Any:
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=f"{timeout_s:g}s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ExecutorError(
+            f"cannot reach the Dask scheduler at {address} within {timeout_s:g} s: {_error_line(e)}"
+        ) from None
 
 
 def _check_keys(tasks: list[Any]) -> list[str]:
@@ -585,36 +665,28 @@ def _abort_pool(pool: ProcessPoolExecutor) -> None:
         p.join(timeout=5.0)
 
 
-def _run_dask(call: Callable[[Any], Any], todo: list[tuple[int, Any]], scheduler: str,
-              record: Record) -> int:  # fmt: skip
-    from distributed import Client, as_completed
+def _run_dask(call: Callable[[Any], Any], todo: list[tuple[int, Any]], address: str,
+              timeout_s: float, record: Record) -> int:  # fmt: skip
     from distributed.scheduler import KilledWorker
 
-    address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
-    try:
-        client = Client(address, timeout="10s", set_as_default=False)
-    except (OSError, TimeoutError) as e:
-        raise ExecutorError(
-            f"cannot reach the Dask scheduler at {address}: {_error_line(e)}"
-        ) from e
+    client = _connect(address, min(timeout_s, 10.0))
     futures: list[Any] = []
     try:
-        workers = len(client.scheduler_info(n_workers=-1).get("workers", {}))
+        watch = _DaskWatch(client, address, timeout_s)
         # pure=False: fresh keys, so a cluster never hands back a cached result of an
         # earlier run with the same task.
         futures = client.map(call, [t for _, t in todo], pure=False)
         index_of = {f.key: i for f, (i, _) in zip(futures, todo, strict=True)}
-        key_of = {f.key: t.key for f, (_, t) in zip(futures, todo, strict=True)}
-        # with_results: the result comes with the completion, no extra round trip per task.
-        done = as_completed(futures, with_results=True, raise_errors=False, loop=client.loop)
-        for fut, result in done:
+        watch.key_of = {f.key: t.key for f, (_, t) in zip(futures, todo, strict=True)}
+        watch.pending = set(watch.key_of)
+        for fut, result in _completed(client, futures, watch):
             if isinstance(result, KilledWorker):
                 # Dask retried the task on several workers and each died: it is the culprit.
-                k = key_of[fut.key]
+                k = watch.key_of[fut.key]
                 result = ({"key": k, "status": STATUS_FAILED, "error": _error_line(result)}, None)
             elif isinstance(result, BaseException):  # fn's own errors are rows already
                 raise ExecutorError(
-                    f"task {key_of[fut.key]!r} could not run on the Dask cluster: "
+                    f"task {watch.key_of[fut.key]!r} could not run on the Dask cluster: "
                     f"{_error_line(result)}; finished rows are saved"
                 ) from result
             record(index_of[fut.key], result)
@@ -625,4 +697,97 @@ def _run_dask(call: Callable[[Any], Any], todo: list[tuple[int, Any]], scheduler
         raise
     finally:
         client.close()
-    return workers
+    return watch.most
+
+
+def _completed(client: Any, futures: list[Any], watch: _DaskWatch) -> Iterator[tuple[Any, Any]]:
+    """(future, result) as they finish, looking at the cluster's workers while waiting."""
+    from distributed import as_completed
+
+    # with_results: the result comes with the completion, no extra round trip per task.
+    done = as_completed(futures, with_results=True, raise_errors=False, loop=client.loop)
+    while not done.is_empty():
+        batch = done.next_batch(block=False)
+        if not batch:
+            watch.poll()
+            time.sleep(0.02)
+            continue
+        for fut, result in batch:
+            watch.pending.discard(fut.key)
+            yield fut, result
+
+
+class _DaskWatch:
+    """Says on the log when the cluster has no worker, loses one, or gets one back.
+
+    Polled by the run at most every ``_WATCH_PERIOD_S``; raises :class:`ExecutorError`
+    when no worker has been there for ``timeout_s``.
+    """
+
+    def __init__(self, client: Any, address: str, timeout_s: float) -> None:
+        self.client, self.address, self.timeout_s = client, address, timeout_s
+        self.key_of: dict[Any, str] = {}
+        self.pending: set[Any] = set()
+        self.workers: set[str] = set()
+        self.processing: dict[str, set[Any]] = {}
+        self.empty_since: float | None = None
+        self.next_poll = self.next_notice = 0.0
+        self.most = 0
+        self.poll(force=True)
+
+    def _look(self) -> set[str]:
+        try:
+            info = self.client.scheduler_info(n_workers=-1).get("workers", {})
+            self.processing = {w: set(k) for w, k in self.client.processing().items()}
+        except (OSError, TimeoutError) as e:
+            raise ExecutorError(
+                f"lost the Dask scheduler at {self.address}: {_error_line(e)}; "
+                "finished rows are saved, rerun to resume"
+            ) from None
+        return set(info)
+
+    def poll(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now < self.next_poll:
+            return
+        self.next_poll = now + _WATCH_PERIOD_S
+        before = self.processing
+        workers = self._look()
+        for w in sorted(self.workers - workers):
+            keys = sorted(
+                self.key_of.get(k, str(k)) for k in before.get(w, ()) if k in self.pending
+            )
+            shown = (": " + ", ".join(keys[:5]) + (" …" if len(keys) > 5 else "")) if keys else ""
+            logger.warning(
+                "Dask worker %s was lost; the scheduler resubmits its %d unfinished task(s)%s",
+                w, len(keys), shown,
+            )  # fmt: skip
+        self.workers = workers
+        self.most = max(self.most, len(workers))
+        self._check_empty(now)
+
+    def _check_empty(self, now: float) -> None:
+        if self.workers:
+            if self.empty_since is not None:
+                logger.warning("a Dask worker joined %s; running", self.address)
+            self.empty_since = None
+            return
+        if self.empty_since is None:
+            self.empty_since, self.next_notice = now, now + _WAIT_NOTICE_S
+            logger.warning(
+                "the Dask scheduler at %s has no worker; waiting up to %g s for one "
+                "(--scheduler-timeout-s; start one with: dask worker %s)",
+                self.address, self.timeout_s, self.address,
+            )  # fmt: skip
+        elif now - self.empty_since >= self.timeout_s:
+            raise ExecutorError(
+                f"no Dask worker at {self.address} for {self.timeout_s:g} s "
+                "(--scheduler-timeout-s); finished rows are saved, rerun to resume"
+            )
+        elif now >= self.next_notice:
+            self.next_notice = now + _WAIT_NOTICE_S
+            logger.warning(
+                "still no Dask worker at %s after %.0f s; waiting",
+                self.address,
+                now - self.empty_since,
+            )

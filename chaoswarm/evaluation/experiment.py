@@ -16,10 +16,8 @@ are counted and listed with their error, and have no metrics to keep.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +26,8 @@ import numpy as np
 
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import trial_seed
-from chaoswarm.mission.scenario import Mode, PlantKind, Scenario, load_scenario
+from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
+from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
 
 #: The per-trial metrics compared between modes (coverage metrics are fractions).
 METRICS = ("coverage", "region_coverage", "distance_m", "energy_wh", "redundancy")
@@ -161,24 +160,38 @@ def _tasks(
     ]
 
 
-def summarise(
-    rows: list[dict[str, Any]],
-    modes: tuple[str, ...],
-    *,
-    scenario: str,
-    plant: str,
-    trials: int,
-    drop_anomalies: bool = False,
-) -> ExperimentReport:
-    """Statistics over the paired set of trials that finished in every mode."""
-    from chaoswarm.evaluation.stats import (
-        compare_modes,
-        coverage_bins,
-        describe,
-        large_deviations,
-        pairwise_record,
-    )
+def validate_draws(scenario: Scenario, seeds: Sequence[int], where: str = "") -> None:
+    """Prepare every trial's territory and launch once, so a bad draw fails before any run.
 
+    Raises
+    ------
+    ScenarioError
+        The first invalid draw, naming the scenario file, the key and the trial seed
+        (``where`` is added to the message, e.g. the sweep point).
+    """
+    from chaoswarm.mission.draw import prepare
+
+    for i, seed in enumerate(seeds):
+        try:
+            prepare(scenario, seed)
+        except ScenarioError as e:
+            raise ScenarioError(
+                e.key,
+                e.value,
+                f"{e.allowed} (trial {i}, seed {seed}{where})",
+                file=e.file or scenario.source,
+            ) from None
+
+
+def trial_seeds(scenario: Scenario, trials: int) -> list[int]:
+    """The seed of trial i, ``trial_seed(scenario.seed, i)``, for i < ``trials``."""
+    return [trial_seed(scenario.seed, i) for i in range(trials)]
+
+
+def _paired_set(
+    rows: list[dict[str, Any]], modes: tuple[str, ...], drop_anomalies: bool
+) -> tuple[dict[tuple[int, str], dict[str, Any]], list[int], dict[str, Any]]:
+    """Finished rows by (trial, mode), the trials finished in every mode, and the anomalies."""
     ok = [r for r in rows if r.get("status") == "ok"]
     failed = [
         {"trial": r.get("trial"), "mode": r.get("mode"), "error": r.get("error")}
@@ -198,19 +211,20 @@ def summarise(
         "dropped_from_statistics": bool(drop_anomalies),
         "paired_trials_used": len(common),
     }
-    if not common:
-        raise ScenarioError(
-            "trials", trials, "at least one trial that finished in every mode (all runs failed?)"
-        )
-    values = {
-        m: {k: np.array([by[(t, m)][k] for t in common], dtype=float) for k in METRICS}
-        for m in modes
-    }
+    return by, common, anomalies
+
+
+def _per_mode(
+    values: dict[str, dict[str, np.ndarray]], n: int
+) -> dict[str, dict[str, float | None]]:
+    """Mean, median, CV, std, min and max of every metric, per mode."""
+    from chaoswarm.evaluation.stats import describe
+
     per_mode: dict[str, dict[str, float | None]] = {}
-    for m in modes:
-        d: dict[str, float | None] = {"n": len(common)}
+    for m, by_metric in values.items():
+        d: dict[str, float | None] = {"n": n}
         for k in METRICS:
-            s = describe(values[m][k])
+            s = describe(by_metric[k])
             d.update(
                 {
                     f"{k}_mean": s.mean,
@@ -222,36 +236,58 @@ def summarise(
                 }
             )
         per_mode[m] = d
-    tests: dict[str, dict[str, Any]] = {}
-    comparison: dict[str, Any] = {}
-    record = None
-    devs: list[dict[str, Any]] = []
+    return per_mode
+
+
+def _tests(
+    values: dict[str, dict[str, np.ndarray]], modes: tuple[str, ...], common: list[int]
+) -> tuple[dict[str, dict[str, Any]], dict[str, Any], dict[str, Any] | None, list[dict[str, Any]]]:
+    """Mann–Whitney per metric, the full comparison, the pairwise record and Table 6 rows."""
+    from chaoswarm.evaluation.stats import compare_modes, large_deviations, pairwise_record
+
+    if len(modes) < 2 or len(common) < 2:
+        return {}, {}, None, []
+    cmp = compare_modes(values, paired=True)
+    keep = ("U", "U1", "U_min", "p", "a12", "cliffs_delta", "method")
+    tests = {k: {f: dict(mc.test)[f] for f in keep} for k, mc in cmp.metrics.items()}
+    a, b = values[modes[0]]["coverage"], values[modes[1]]["coverage"]
+    labels = [f"#{t}" for t in common]
+    devs = large_deviations(a, b, 0.10, labels, names=(modes[0], modes[1]))
+    return tests, cmp.to_json(), pairwise_record(a, b).to_json(), [d.to_json() for d in devs]
+
+
+def summarise(
+    rows: list[dict[str, Any]],
+    modes: tuple[str, ...],
+    *,
+    scenario: str,
+    plant: str,
+    trials: int,
+    drop_anomalies: bool = False,
+) -> ExperimentReport:
+    """Statistics over the paired set of trials that finished in every mode."""
+    from chaoswarm.evaluation.stats import coverage_bins
+
+    by, common, anomalies = _paired_set(rows, modes, drop_anomalies)
+    if not common:
+        raise ScenarioError(
+            "trials", trials, "at least one trial that finished in every mode (all runs failed?)"
+        )
+    values = {
+        m: {k: np.array([by[(t, m)][k] for t in common], dtype=float) for k in METRICS}
+        for m in modes
+    }
+    per_mode = _per_mode(values, len(common))
+    tests, comparison, record, devs = _tests(values, modes, common)
     bins = {m: coverage_bins(np.clip(values[m]["coverage"], 0, 1)).to_json() for m in modes}
-    if len(modes) >= 2 and len(common) >= 2:
-        cmp = compare_modes(values, paired=True)
-        comparison = cmp.to_json()
-        for k, mc in cmp.metrics.items():
-            t = dict(mc.test)
-            tests[k] = {
-                "U": t["U"],
-                "U1": t["U1"],
-                "U_min": t["U_min"],
-                "p": t["p"],
-                "a12": t["a12"],
-                "cliffs_delta": t["cliffs_delta"],
-                "method": t["method"],
-            }
-        a, b = values[modes[0]]["coverage"], values[modes[1]]["coverage"]
-        record = pairwise_record(a, b).to_json()
-        devs = [
-            d.to_json()
-            for d in large_deviations(
-                a, b, 0.10, [f"#{t}" for t in common], names=(modes[0], modes[1])
-            )
-        ]
     return ExperimentReport(
         scenario, trials, modes, plant, per_mode, tests, comparison, bins, record, devs, anomalies
     )
+
+
+def experiment_shape(trials: int, modes: Sequence[Mode]) -> dict[str, Any]:
+    """What an experiment folder holds besides its fingerprint: it may grow in trials only."""
+    return {"trials": trials, "modes": [m.value for m in modes]}
 
 
 def run_experiment(
@@ -263,24 +299,35 @@ def run_experiment(
     plant: PlantKind | None = None,
     jobs: int | None = None,
     scheduler: str | None = None,
+    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
     progress: bool = False,
     drop_anomalies: bool = False,
     plots: bool = True,
+    force: bool = False,
 ) -> ExperimentReport:
-    """Run (or resume) the experiment in ``out_dir`` and write trials.csv, summary.json, report.md and plots."""
-    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, run_tasks
+    """Run (or resume) the experiment in ``out_dir``; write trials.csv, summary.json, report.md, plots.
+
+    Every trial's draw, ``jobs`` and ``scheduler`` are checked before anything is written.
+    A folder holding a different shape (fewer trials, other modes) is refused unless
+    ``force``; more trials of the same experiment resume it.
+    """
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, preflight, run_tasks
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
     if len(set(modes)) != len(modes):
         raise ScenarioError("--modes", [m.value for m in modes], "distinct modes")
+    preflight(jobs=jobs, scheduler=scheduler, timeout_s=scheduler_timeout_s)
     plant = plant or scenario.mission.plant
+    validate_draws(scenario, trial_seeds(scenario, trials))
     store = ResultStore(
         out_dir,
         fingerprint_of(
             {"kind": "experiment", "scenario": scenario.fingerprint(), "plant": plant.value}
         ),
         meta={"kind": "experiment", "scenario": scenario.name, "source": scenario.source},
+        shape=experiment_shape(trials, modes),
+        force=force,
     )
     tasks = _tasks(scenario, trials, modes, (plant,))
     run = run_tasks(
@@ -289,14 +336,14 @@ def run_experiment(
         store=store,
         jobs=jobs,
         scheduler=scheduler,
+        scheduler_timeout_s=scheduler_timeout_s,
         progress=progress,
         desc=f"{scenario.name} trials",
     )
     rows = _with_task_fields(run.rows, tasks)
-    names = tuple(m.value for m in modes)
     rep = summarise(
         rows,
-        names,
+        tuple(m.value for m in modes),
         scenario=scenario.name,
         plant=plant.value,
         trials=trials,
@@ -323,13 +370,13 @@ def write_outputs(
     out_dir: Path, rows: list[dict[str, Any]], rep: ExperimentReport, *, plots: bool = True
 ) -> None:
     """trials.csv (one row per trial and mode), coverage_series.csv, summary.json, report.md, PNGs."""
-    from chaoswarm.core.files import write_json_atomic, write_text_atomic
+    from chaoswarm.core.files import csv_text, write_json_atomic, write_text_atomic
 
     table = [{k: v for k, v in r.items() if k != "coverage_series"} for r in rows]
     cols = ["trial", "mode", "plant", "seed", "status", *METRICS]
     extra = sorted({k for r in table for k in r} - set(cols) - {"key", "error"})
     cols += [*extra, "error"]
-    write_text_atomic(out_dir / "trials.csv", _csv(table, cols), overwrite=True)
+    write_text_atomic(out_dir / "trials.csv", csv_text(table, cols), overwrite=True)
     series = ["trial,mode,plant,t_s,coverage"]
     for r in rows:
         if r.get("status") == "ok" and r.get("coverage_series"):
@@ -339,30 +386,9 @@ def write_outputs(
     write_json_atomic(out_dir / "summary.json", rep.to_json(), overwrite=True)
     write_text_atomic(out_dir / "report.md", render_report(rep), overwrite=True)
     if plots:
-        from chaoswarm.app.plots import experiment_plots
+        from chaoswarm.evaluation.plots import experiment_plots
 
         experiment_plots(out_dir, rows, rep)
-
-
-def _csv(rows: list[dict[str, Any]], cols: list[str]) -> str:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(
-            {
-                k: (
-                    ""
-                    if r.get(k) is None
-                    else (repr(r[k]) if isinstance(r.get(k), float) else r[k])
-                )
-                for k in cols
-            }
-        )
-    return buf.getvalue()
 
 
 def _pct(v: float | None) -> str:
@@ -384,96 +410,131 @@ def render_report(rep: ExperimentReport) -> str:
     out.append("")
     if len(modes) >= 2:
         a, b = modes[0], modes[1]
-        A, B = rep.per_mode[a], rep.per_mode[b]
-        paper = {"adaptive", "fixed"} == {a, b}
-        flip = paper and a == "fixed"
-        pv = lambda key, i: PAPER_TABLE4[key][1 - i if flip else i]
-        out += [f"## Table 4 — primary metrics ({a} vs {b})", ""]
-        hdr = f"| metric | {a} | {b} | Δ | p (MWU) | A12 |" + (
-            " paper " + a + " | paper " + b + " |" if paper else ""
-        )
-        out += [hdr, "|" + "---|" * (hdr.count("|") - 1)]
-
-        def row(label, ka, fa, key=None, test=None):
-            t = rep.tests.get(test or "", {})
-            va, vb = fa(A[ka]), fa(B[ka])
-            try:
-                d = fa(A[ka] - B[ka]) if A[ka] is not None and B[ka] is not None else "–"
-            except TypeError:
-                d = "–"
-            s = f"| {label} | {va} | {vb} | {d} | {_num(t.get('p'), '.3g') if t else '–'} | {_num(t.get('a12'), '.2f') if t else '–'} |"
-            if paper:
-                s += f" {pv(key, 0):g} | {pv(key, 1):g} |" if key else " | |"
-            out.append(s)
-
-        row("Coverage (%) mean", "coverage_mean", _pct, "coverage_mean_pct", "coverage")
-        row("Coverage (%) median", "coverage_median", _pct, "coverage_median_pct")
-        row("Coverage CV %", "coverage_cv", lambda v: _num(v, ".2f"), "coverage_cv_pct")
-        row(
-            "Region coverage (%)",
-            "region_coverage_mean",
-            _pct,
-            "region_coverage_mean_pct",
-            "region_coverage",
-        )
-        row("Distance (m) mean", "distance_m_mean", _num, "distance_mean_m", "distance_m")
-        row("Distance CV %", "distance_m_cv", lambda v: _num(v, ".2f"), "distance_cv_pct")
-        row("Energy (Wh) mean", "energy_wh_mean", _num, "energy_mean_wh", "energy_wh")
-        row("Redund. scan (%) mean", "redundancy_mean", _pct, "redundancy_mean_pct", "redundancy")
-        out.append("")
-        out += [
-            "### Mann–Whitney U (two-sided, asymptotic with tie correction)",
-            "",
-            "| metric | U1 | U = min(U1, U2) | p | A12 | Cliff's δ |",
-            "|---|---|---|---|---|---|",
-        ]
-        for k, t in rep.tests.items():
-            out.append(
-                f"| {k} | {t['U1']:.1f} | {t['U_min']:.1f} | {t['p']:.3g} | {t['a12']:.3f} | {t['cliffs_delta']:.3f} |"
-            )
-        out.append("")
-        out += [
-            "## Table 5 — coverage distribution",
-            "",
-            f"| coverage | {a} | {b} |" + (" paper " + a + " | paper " + b + " |" if paper else ""),
-            "|---|---|---|" + ("---|---|" if paper else ""),
-        ]
-        ba, bb = rep.bins[a]["bins"], rep.bins[b]["bins"]
-        for lab in ba:
-            if ba[lab] == 0 and bb[lab] == 0 and lab not in PAPER_TABLE5:
-                continue
-            s = f"| {lab} | {ba[lab]} | {bb[lab]} |"
-            if paper:
-                p5 = PAPER_TABLE5.get(lab)
-                s += f" {p5[1 if flip else 0]} | {p5[0 if flip else 1]} |" if p5 else " 0 | 0 |"
-            out.append(s)
-        out.append("")
-        if rep.record:
-            r = rep.record
-            out += [
-                "## Pairwise record",
-                "",
-                f"{a} wins {r['wins']} of {r['n']} paired trials, loses {r['losses']}, ties {r['ties']}"
-                + (
-                    f" (paper: adaptive wins {PAPER_WINS[0]} of {PAPER_WINS[1]}, no ties)."
-                    if paper
-                    else "."
-                ),
-                "",
-            ]
-        out += ["## Table 6 — runs with |Δ coverage| > 10 pp", ""]
-        if rep.large_deviations:
-            out += [f"| run | {a} (%) | {b} (%) | Δ (pp) | winner |", "|---|---|---|---|---|"]
-            for d in rep.large_deviations:
-                out.append(
-                    f"| {d['label']} | {100 * d['a']:.2f} | {100 * d['b']:.2f} | {100 * d['delta']:+.2f} | {d['winner']} |"
-                )
-        else:
-            out.append("None.")
-        out.append("")
+        out += _table4(rep, a, b)
+        out += _mwu_table(rep)
+        out += _table5(rep, a, b)
+        out += _record_and_table6(rep, a, b)
         out += ["## Does the paper's claim hold here?", "", _verdict(rep, a, b), ""]
+    out += _anomalies(rep)
+    if len(modes) >= 3 and rep.comparison:
+        out += _kruskal(rep)
+    return "\n".join(out) + "\n"
+
+
+def _is_paper_pair(a: str, b: str) -> tuple[bool, bool]:
+    """(the pair is the paper's adaptive/fixed, the pair is in the reverse order)."""
+    paper = {"adaptive", "fixed"} == {a, b}
+    return paper, paper and a == "fixed"
+
+
+def _table4(rep: ExperimentReport, a: str, b: str) -> list[str]:
+    A, B = rep.per_mode[a], rep.per_mode[b]
+    paper, flip = _is_paper_pair(a, b)
+    pv = lambda key, i: PAPER_TABLE4[key][1 - i if flip else i]
+    out = [f"## Table 4 — primary metrics ({a} vs {b})", ""]
+    hdr = f"| metric | {a} | {b} | Δ | p (MWU) | A12 |" + (
+        " paper " + a + " | paper " + b + " |" if paper else ""
+    )
+    out += [hdr, "|" + "---|" * (hdr.count("|") - 1)]
+
+    def row(label, ka, fa, key=None, test=None):
+        t = rep.tests.get(test or "", {})
+        va, vb = fa(A[ka]), fa(B[ka])
+        try:
+            d = fa(A[ka] - B[ka]) if A[ka] is not None and B[ka] is not None else "–"
+        except TypeError:
+            d = "–"
+        s = f"| {label} | {va} | {vb} | {d} | {_num(t.get('p'), '.3g') if t else '–'} | {_num(t.get('a12'), '.2f') if t else '–'} |"
+        if paper:
+            s += f" {pv(key, 0):g} | {pv(key, 1):g} |" if key else " | |"
+        out.append(s)
+
+    row("Coverage (%) mean", "coverage_mean", _pct, "coverage_mean_pct", "coverage")
+    row("Coverage (%) median", "coverage_median", _pct, "coverage_median_pct")
+    row("Coverage CV %", "coverage_cv", lambda v: _num(v, ".2f"), "coverage_cv_pct")
+    row(
+        "Region coverage (%)",
+        "region_coverage_mean",
+        _pct,
+        "region_coverage_mean_pct",
+        "region_coverage",
+    )
+    row("Distance (m) mean", "distance_m_mean", _num, "distance_mean_m", "distance_m")
+    row("Distance CV %", "distance_m_cv", lambda v: _num(v, ".2f"), "distance_cv_pct")
+    row("Energy (Wh) mean", "energy_wh_mean", _num, "energy_mean_wh", "energy_wh")
+    row("Redund. scan (%) mean", "redundancy_mean", _pct, "redundancy_mean_pct", "redundancy")
+    out.append("")
+    return out
+
+
+def _mwu_table(rep: ExperimentReport) -> list[str]:
+    out = [
+        "### Mann–Whitney U (two-sided, asymptotic with tie correction)",
+        "",
+        "| metric | U1 | U = min(U1, U2) | p | A12 | Cliff's δ |",
+        "|---|---|---|---|---|---|",
+    ]
+    for k, t in rep.tests.items():
+        out.append(
+            f"| {k} | {t['U1']:.1f} | {t['U_min']:.1f} | {t['p']:.3g} | {t['a12']:.3f} | {t['cliffs_delta']:.3f} |"
+        )
+    out.append("")
+    return out
+
+
+def _table5(rep: ExperimentReport, a: str, b: str) -> list[str]:
+    paper, flip = _is_paper_pair(a, b)
+    out = [
+        "## Table 5 — coverage distribution",
+        "",
+        f"| coverage | {a} | {b} |" + (" paper " + a + " | paper " + b + " |" if paper else ""),
+        "|---|---|---|" + ("---|---|" if paper else ""),
+    ]
+    ba, bb = rep.bins[a]["bins"], rep.bins[b]["bins"]
+    for lab in ba:
+        if ba[lab] == 0 and bb[lab] == 0 and lab not in PAPER_TABLE5:
+            continue
+        s = f"| {lab} | {ba[lab]} | {bb[lab]} |"
+        if paper:
+            p5 = PAPER_TABLE5.get(lab)
+            s += f" {p5[1 if flip else 0]} | {p5[0 if flip else 1]} |" if p5 else " 0 | 0 |"
+        out.append(s)
+    out.append("")
+    return out
+
+
+def _record_and_table6(rep: ExperimentReport, a: str, b: str) -> list[str]:
+    paper, _ = _is_paper_pair(a, b)
+    out: list[str] = []
+    if rep.record:
+        r = rep.record
+        out += [
+            "## Pairwise record",
+            "",
+            f"{a} wins {r['wins']} of {r['n']} paired trials, loses {r['losses']}, ties {r['ties']}"
+            + (
+                f" (paper: adaptive wins {PAPER_WINS[0]} of {PAPER_WINS[1]}, no ties)."
+                if paper
+                else "."
+            ),
+            "",
+        ]
+    out += ["## Table 6 — runs with |Δ coverage| > 10 pp", ""]
+    if rep.large_deviations:
+        out += [f"| run | {a} (%) | {b} (%) | Δ (pp) | winner |", "|---|---|---|---|---|"]
+        for d in rep.large_deviations:
+            out.append(
+                f"| {d['label']} | {100 * d['a']:.2f} | {100 * d['b']:.2f} | {100 * d['delta']:+.2f} | {d['winner']} |"
+            )
+    else:
+        out.append("None.")
+    out.append("")
+    return out
+
+
+def _anomalies(rep: ExperimentReport) -> list[str]:
     an = rep.anomalies
-    out += [
+    out = [
         "## Anomalies",
         "",
         f"- failed runs: {an['failed']}",
@@ -488,17 +549,20 @@ def render_report(rep: ExperimentReport) -> str:
         out.append(f"  - trial {f['trial']} {f['mode']}: {f['error']}")
     for z in an["zero_coverage_runs"]:
         out.append(f"  - zero coverage: trial {z['trial']} {z['mode']}")
-    if len(modes) >= 3 and rep.comparison:
-        out += ["", "## Three or more modes: Kruskal–Wallis, then Holm-corrected pairs", ""]
-        for k, m in rep.comparison["metrics"].items():
-            kw = m.get("kruskal")
-            if kw:
-                out.append(f"- {k}: H = {kw['H']:.2f}, p = {kw['p']:.3g}")
-            for p in m.get("pairs") or []:
-                out.append(
-                    f"  - {p['a']} vs {p['b']}: p = {p['p']:.3g}, Holm p = {p['p_holm']:.3g}, A12 = {p['a12']:.2f}"
-                )
-    return "\n".join(out) + "\n"
+    return out
+
+
+def _kruskal(rep: ExperimentReport) -> list[str]:
+    out = ["", "## Three or more modes: Kruskal–Wallis, then Holm-corrected pairs", ""]
+    for k, m in rep.comparison["metrics"].items():
+        kw = m.get("kruskal")
+        if kw:
+            out.append(f"- {k}: H = {kw['H']:.2f}, p = {kw['p']:.3g}")
+        for p in m.get("pairs") or []:
+            out.append(
+                f"  - {p['a']} vs {p['b']}: p = {p['p']:.3g}, Holm p = {p['p_holm']:.3g}, A12 = {p['a12']:.2f}"
+            )
+    return out
 
 
 def _verdict(rep: ExperimentReport, a: str, b: str) -> str:
@@ -517,98 +581,3 @@ def _verdict(rep: ExperimentReport, a: str, b: str) -> str:
     if ca is not None and cb is not None:
         text += f" Coverage CV {ca:.1f}% vs {cb:.1f}% (paper: 14.4% vs 17.9%)."
     return text
-
-
-# --- CLI ----------------------------------------------------------------------------------------
-
-
-def parse_modes(text: str) -> tuple[Mode, ...]:
-    out = []
-    for part in text.split(","):
-        part = part.strip()
-        try:
-            out.append(Mode(part))
-        except ValueError:
-            raise ScenarioError(
-                "--modes", part, f"comma-separated modes from {', '.join(m.value for m in Mode)}"
-            ) from None
-    if not out:
-        raise ScenarioError("--modes", text, "at least one mode")
-    return tuple(out)
-
-
-def _add_args(p: argparse.ArgumentParser) -> None:
-    from chaoswarm.app.cli import _nonneg_int
-
-    p.add_argument("scenario")
-    p.add_argument("--trials", type=_nonneg_int("--trials"), required=True)
-    p.add_argument("--modes", default="adaptive,fixed")
-    p.add_argument("--plant", help="grid | physics (default: the scenario's)")
-    p.add_argument(
-        "--jobs", type=_nonneg_int("--jobs"), help="local worker processes (default: all cores)"
-    )
-    p.add_argument("--scheduler", help="tcp://HOST:PORT of a running Dask scheduler")
-    p.add_argument("--out", required=True)
-    p.add_argument(
-        "--drop-anomalies",
-        action="store_true",
-        help="leave zero-coverage runs out of the statistics",
-    )
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--json", action="store_true")
-
-
-def cmd_experiment(args: argparse.Namespace) -> int:
-    from chaoswarm.app.cli import _enum
-
-    scenario = load_scenario(args.scenario)
-    modes = parse_modes(args.modes)
-    plant = _enum(PlantKind, args.plant, "--plant") if args.plant else None
-    rep = run_experiment(
-        scenario,
-        trials=args.trials,
-        modes=modes,
-        out_dir=Path(args.out),
-        plant=plant,
-        jobs=args.jobs,
-        scheduler=args.scheduler,
-        progress=sys.stderr.isatty() and not args.json,
-        drop_anomalies=args.drop_anomalies,
-        plots=not args.no_plots,
-    )
-    if args.json:
-        j = rep.to_json()
-        print(
-            json.dumps(
-                {
-                    k: j[k]
-                    for k in (
-                        "trials",
-                        "modes",
-                        "tests",
-                        "bins",
-                        "pairwise",
-                        "anomalies",
-                        "plant",
-                        "scenario",
-                    )
-                }
-            )
-        )
-    else:
-        sys.stdout.write(render_report(rep))
-        print(f"wrote {args.out}/trials.csv, summary.json, report.md and plots")
-    return 0
-
-
-def _register() -> None:
-    from chaoswarm.app.cli import EXTRA_COMMANDS
-
-    EXTRA_COMMANDS["experiment"] = (
-        _add_args,
-        cmd_experiment,
-        "the paper's paired N-trial evaluation with statistics",
-    )
-
-
-_register()

@@ -27,11 +27,9 @@ parallel, Dask-capable, resumable, and the same seed gives the same history.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,7 +38,8 @@ import numpy as np
 
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import Stream, rng_for
-from chaoswarm.mission.scenario import FleetConfig, Mode, Scenario, load_scenario
+from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
+from chaoswarm.mission.scenario import FleetConfig, Mode, Scenario
 
 
 @dataclass(frozen=True, slots=True)
@@ -218,11 +217,19 @@ def optimize_recipe(
     store_dir: Path,
     jobs: int | None = None,
     scheduler: str | None = None,
+    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
     progress: bool = False,
 ) -> GaResult:
-    """Run the GA; every fitness evaluation is a resumable executor task in ``store_dir``."""
-    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, run_tasks
+    """Run the GA; every fitness evaluation is a resumable executor task in ``store_dir``.
 
+    ``jobs``, ``scheduler`` and the scenario's own draw are checked before ``store_dir``
+    is written.
+    """
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, preflight, run_tasks
+    from chaoswarm.evaluation.experiment import validate_draws
+
+    preflight(jobs=jobs, scheduler=scheduler, timeout_s=scheduler_timeout_s)
+    validate_draws(scenario, [scenario.seed])
     rng = rng_for(scenario.seed, Stream.GA)
     store = ResultStore(
         store_dir,
@@ -241,6 +248,7 @@ def optimize_recipe(
             store=store,
             jobs=jobs,
             scheduler=scheduler,
+            scheduler_timeout_s=scheduler_timeout_s,
             progress=progress,
             desc=f"gen {gen}",
         )
@@ -280,92 +288,6 @@ def _cfg_json(cfg: GaConfig) -> dict[str, Any]:
     d["speed_range_mps"] = list(cfg.speed_range_mps)
     return d
 
-
-# --- CLI ----------------------------------------------------------------------------------------
-
-
-def _add_args(p: argparse.ArgumentParser) -> None:
-    from chaoswarm.app.cli import _float, _nonneg_int
-
-    p.add_argument("scenario")
-    p.add_argument("--out", help="output folder (default runs/<name>-recipe)")
-    p.add_argument("--population", type=_nonneg_int("--population"), default=10)
-    p.add_argument("--generations", type=_nonneg_int("--generations"), default=20)
-    p.add_argument(
-        "--energy-penalty", type=_float("--energy-penalty", 0.0), default=0.1, help="λ, per Wh"
-    )
-    p.add_argument("--coverage-weight", type=_float("--coverage-weight", 0.0), default=0.0)
-    p.add_argument("--jobs", type=_nonneg_int("--jobs"))
-    p.add_argument("--scheduler")
-    p.add_argument("--json", action="store_true")
-
-
-def cmd_optimize(args: argparse.Namespace) -> int:
-    from chaoswarm.app.cli import _check_out, _fresh_out
-    from chaoswarm.core.files import write_json_atomic, write_text_atomic
-
-    scenario = load_scenario(args.scenario)
-    cfg = GaConfig(
-        population=args.population,
-        generations=args.generations,
-        energy_penalty_per_wh=args.energy_penalty,
-        coverage_weight=args.coverage_weight,
-    )
-    out = Path(args.out) if args.out else _fresh_out(Path("runs") / f"{scenario.name}-recipe")
-    _check_out(out, "best_recipe.json", False)
-    result = optimize_recipe(
-        scenario,
-        cfg,
-        store_dir=out,
-        jobs=args.jobs,
-        scheduler=args.scheduler,
-        progress=sys.stderr.isatty() and not args.json,
-    )
-    write_text_atomic(out / "best_fleet.toml", result.fleet_toml(scenario), overwrite=True)
-    write_json_atomic(out / "best_recipe.json", result.to_json())
-    _plot_history(result, out)
-    if args.json:
-        print(json.dumps(result.to_json()))
-    else:
-        print(result.fleet_toml(scenario))
-        print(f"wrote {out}/best_fleet.toml, best_recipe.json, fitness.png")
-    return 0
-
-
-def _plot_history(result: GaResult, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from chaoswarm.core.files import save_figure_atomic
-
-    h = result.history
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot([r["generation"] for r in h], [r["best_so_far"] for r in h], label="best so far")
-    ax.plot(
-        [r["generation"] for r in h], [r["mean"] for r in h], label="population mean", alpha=0.7
-    )
-    ax.set_xlabel("generation")
-    ax.set_ylabel("fitness F, eq. (5) (lower is better)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure_atomic(out / "fitness.png", fig, overwrite=True)
-    plt.close(fig)
-
-
-def _register() -> None:
-    from chaoswarm.app.cli import EXTRA_COMMANDS
-
-    EXTRA_COMMANDS["optimize-recipe"] = (
-        _add_args,
-        cmd_optimize,
-        "the paper's GA over fleet recipes, eq. (5)",
-    )
-
-
-_register()
 
 __all__ = [
     "EvalTask",

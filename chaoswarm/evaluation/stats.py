@@ -109,6 +109,56 @@ def describe(x: ArrayLike) -> Describe:
     )
 
 
+# ------------------------------------------------------------------ confidence intervals
+
+CI_LEVEL = 0.95  #: the level of every confidence interval chaoswarm reports
+
+
+def t_half_width(std: ArrayLike, n: int, level: float = CI_LEVEL) -> Any:
+    """Half-width ``t_{(1+level)/2, n−1}·s/√n`` of the t-interval of a mean (n >= 2).
+
+    ``std`` (the sample standard deviation, ddof=1) may be an array, e.g. one value per
+    time step; the result has its shape and unit.
+    """
+    return (
+        float(sps.t.ppf(0.5 + level / 2.0, n - 1))
+        * np.asarray(std, dtype=np.float64)
+        / math.sqrt(n)
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class MeanCI:
+    """Mean and two-sided t-interval of a sample; ``lo``/``hi`` are None when n < 2."""
+
+    n: int
+    mean: float | None
+    lo: float | None
+    hi: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"n": self.n, "mean": self.mean, "lo": self.lo, "hi": self.hi}
+
+
+def mean_ci(x: ArrayLike, level: float = CI_LEVEL) -> MeanCI:
+    """Mean and ``level`` t-interval ``mean ± t_{(1+level)/2, n−1}·s/√n`` of ``x`` (shape (n,)).
+
+    Unlike the tests above, non-finite values are left out here (n counts the finite
+    ones): a sweep cell pools whatever finished. With n = 0 the mean is None; with
+    n = 1 the interval is None; identical values give a zero-width interval.
+    """
+    a = np.asarray(x, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    n = int(a.size)
+    if n == 0:
+        return MeanCI(0, None, None, None)
+    m = float(np.mean(a))
+    if n < 2:
+        return MeanCI(n, m, None, None)
+    half = float(t_half_width(float(np.std(a, ddof=1)), n, level))
+    return MeanCI(n, m, m - half, m + half)
+
+
 # ------------------------------------------------------------------ two-sample tests
 
 

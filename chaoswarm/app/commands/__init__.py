@@ -1,0 +1,1 @@
+"""One module per group of ``chaoswarm`` subcommands: ``add_*`` (arguments) and ``handle_*``."""
