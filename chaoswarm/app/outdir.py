@@ -49,7 +49,8 @@ def check_out(out: Path, kind: str) -> Path:
     found = folder_kind(out) if out.is_dir() else None
     if found is not None and found != kind:
         raise OutputDirError(
-            f"{out} holds a {found} result; a {kind} result needs its own folder (use another --out)"
+            f"{out} holds a result of chaoswarm {found}; chaoswarm {kind} needs its own folder "
+            "(use another --out)"
         )
     return out
 

@@ -563,22 +563,28 @@ def parse_scheduler(address: str) -> str:
 def preflight(*, jobs: int | None, scheduler: str | None, timeout_s: float) -> None:
     """Check the executor settings before anything is written.
 
-    ``jobs`` must be >= 1 (or None), ``timeout_s`` > 0, and a ``scheduler`` well formed and
-    reachable within ``min(timeout_s, 10)`` s (the connection is closed again).
+    ``jobs`` must be >= 1 (or None), ``timeout_s`` > 0, and a ``scheduler`` well formed,
+    reachable within ``min(timeout_s, 10)`` s and with a worker within ``timeout_s``
+    (waiting is logged); the connection is closed again.
 
     Raises
     ------
     ScenarioError
         A malformed ``jobs``, ``timeout_s`` or ``scheduler``.
     ExecutorError
-        The scheduler cannot be reached.
+        The scheduler cannot be reached, or no worker joined it within ``timeout_s``.
     """
     timeout_s = _check_timeout(timeout_s)
     if scheduler is None:
         if jobs is not None:
             _check_jobs(jobs)
         return
-    _connect(parse_scheduler(scheduler), min(timeout_s, 10.0)).close()
+    address = parse_scheduler(scheduler)
+    client = _connect(address, min(timeout_s, 10.0))
+    try:
+        _DaskWatch(client, address, timeout_s).wait()
+    finally:
+        client.close()
 
 
 def _connect(address: str, timeout_s: float) -> Any:
@@ -672,7 +678,7 @@ def _run_dask(call: Callable[[Any], Any], todo: list[tuple[int, Any]], address: 
     client = _connect(address, min(timeout_s, 10.0))
     futures: list[Any] = []
     try:
-        watch = _DaskWatch(client, address, timeout_s)
+        watch = _DaskWatch(client, address, timeout_s, running=True)
         # pure=False: fresh keys, so a cluster never hands back a cached result of an
         # earlier run with the same task.
         futures = client.map(call, [t for _, t in todo], pure=False)
@@ -724,8 +730,11 @@ class _DaskWatch:
     when no worker has been there for ``timeout_s``.
     """
 
-    def __init__(self, client: Any, address: str, timeout_s: float) -> None:
+    def __init__(
+        self, client: Any, address: str, timeout_s: float, *, running: bool = False
+    ) -> None:
         self.client, self.address, self.timeout_s = client, address, timeout_s
+        self.running = running  #: rows may have been saved: say that a rerun resumes
         self.key_of: dict[Any, str] = {}
         self.pending: set[Any] = set()
         self.workers: set[str] = set()
@@ -734,6 +743,12 @@ class _DaskWatch:
         self.next_poll = self.next_notice = 0.0
         self.most = 0
         self.poll(force=True)
+
+    def wait(self) -> None:
+        """Return once the cluster has a worker; raise after ``timeout_s`` without one."""
+        while not self.workers:
+            time.sleep(0.1)
+            self.poll()
 
     def _look(self) -> set[str]:
         try:
@@ -781,8 +796,8 @@ class _DaskWatch:
             )  # fmt: skip
         elif now - self.empty_since >= self.timeout_s:
             raise ExecutorError(
-                f"no Dask worker at {self.address} for {self.timeout_s:g} s "
-                "(--scheduler-timeout-s); finished rows are saved, rerun to resume"
+                f"no Dask worker at {self.address} for {self.timeout_s:g} s (--scheduler-timeout-s)"
+                + ("; finished rows are saved, rerun to resume" if self.running else "")
             )
         elif now >= self.next_notice:
             self.next_notice = now + _WAIT_NOTICE_S
