@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,7 @@ from chaoswarm.evaluation.executor import (
 )
 
 FP = fingerprint_of({"scenario": "toy", "trials": 12})
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass(frozen=True, slots=True)
@@ -308,6 +310,152 @@ def test_bad_arguments(tmp_path) -> None:
     with pytest.raises(ExecutorError, match="pickle"):
         run_tasks(lambda t: {}, [ToyTask(0, "a")], store=store, jobs=1, progress=False)
     assert len(store) == 0
+
+
+# --- Dask fails loudly ----------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def empty_cluster():
+    """A real Dask scheduler on 127.0.0.1 with no worker (in this process)."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(
+        n_workers=0, processes=False, host="127.0.0.1", protocol="tcp", dashboard_address=None
+    )
+    try:
+        yield cluster
+    finally:
+        cluster.close()
+
+
+@pytest.mark.parametrize(
+    "address", ["not a url", "http://127.0.0.1:1", "tcp://127.0.0.1", "tcp://h:0", ""]
+)
+def test_malformed_scheduler_is_refused_at_once(tmp_path, address) -> None:
+    store = ResultStore(tmp_path / "bad", FP)
+    t0 = time.monotonic()
+    with pytest.raises(ScenarioError, match="--scheduler"):
+        run_tasks(toy_fn, make_tasks(2), store=store, scheduler=address, progress=False)
+    assert time.monotonic() - t0 < 1.0 and len(store) == 0
+
+
+def test_parse_scheduler_accepts_dask_addresses() -> None:
+    from chaoswarm.evaluation.executor import parse_scheduler
+
+    assert parse_scheduler("127.0.0.1:8786") == "tcp://127.0.0.1:8786"
+    assert parse_scheduler("tls://sched.example:8786") == "tls://sched.example:8786"
+    assert parse_scheduler("tcp://[::1]:8786") == "tcp://[::1]:8786"
+
+
+def test_no_worker_gives_up_after_the_timeout(tmp_path, empty_cluster, caplog) -> None:
+    from chaoswarm.evaluation.executor import preflight
+
+    caplog.set_level("WARNING", logger="chaoswarm.evaluation.executor")
+    t0 = time.monotonic()
+    with pytest.raises(ExecutorError, match=r"no Dask worker .* for 1\.5 s"):
+        preflight(jobs=None, scheduler=empty_cluster.scheduler_address, timeout_s=1.5)
+    assert 1.5 <= time.monotonic() - t0 < 8.0
+    assert "has no worker; waiting up to 1.5 s" in caplog.text
+    store = ResultStore(tmp_path / "nw", FP)
+    with pytest.raises(ExecutorError, match="finished rows are saved"):
+        run_tasks(
+            toy_fn,
+            make_tasks(2),
+            store=store,
+            scheduler=empty_cluster.scheduler_address,
+            scheduler_timeout_s=1.0,
+            progress=False,
+        )
+    assert len(store) == 0
+
+
+def test_cli_without_worker_exits_2_and_writes_nothing(tmp_path, empty_cluster, capsys) -> None:
+    from test_cli_outputs import scenario_text
+
+    from chaoswarm.app.cli import main
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(scenario_text())
+    out = tmp_path / "E"
+    args = ["experiment", str(sc), "--trials", "1", "--out", str(out), "--json"]
+    addr = empty_cluster.scheduler_address
+    assert main([*args, "--scheduler", addr, "--scheduler-timeout-s", "1"]) == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert lines[0].startswith("chaoswarm: no Dask worker at " + addr)
+    assert not out.exists()
+
+
+def test_cli_says_at_once_it_waits_then_runs_when_a_worker_joins(tmp_path, empty_cluster) -> None:
+    from test_cli_outputs import scenario_text
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(scenario_text())
+    out = tmp_path / "E"
+    cmd = [sys.executable, "-m", "chaoswarm.app.cli", "experiment", str(sc), "--trials", "1"]
+    cmd += ["--out", str(out), "--json", "--scheduler", empty_cluster.scheduler_address]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.monotonic()
+        first = proc.stderr.readline()
+        assert "has no worker; waiting up to 60 s" in first, first
+        assert time.monotonic() - t0 < 15.0  # interpreter start-up and connection included
+        empty_cluster.scale(1)  # a worker joins: the run goes on
+        stdout, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert json.loads(stdout)["trials"] == 1 and (out / "trials.csv").is_file()
+
+
+def test_lost_worker_is_reported_and_its_tasks_resubmitted(tmp_path, empty_cluster, caplog) -> None:
+    """Two real worker processes; one is SIGKILLed mid-run; the other finishes the run."""
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.exists():
+        pytest.skip("the dask command is not installed beside this interpreter")
+    addr = empty_cluster.scheduler_address
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests"), str(ROOT)])}
+
+    def worker() -> subprocess.Popen[bytes]:
+        return subprocess.Popen(
+            [str(dask), "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+
+    caplog.set_level("WARNING", logger="chaoswarm.evaluation.executor")
+    first, second = worker(), None
+    tasks = make_tasks(8, sleep_s=0.6, fail=None)
+    store = ResultStore(tmp_path / "lost", FP)
+    rows_dir = tmp_path / "lost" / ".rows"
+
+    def kill_first_after_a_row() -> None:
+        nonlocal second
+        deadline = time.monotonic() + 60
+        while not list(rows_dir.glob("*.json")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        second = worker()
+        time.sleep(0.3)  # the first worker is mid-task
+        first.send_signal(signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_first_after_a_row, daemon=True)
+    killer.start()
+    try:
+        report = run_tasks(
+            toy_fn, tasks, store=store, scheduler=addr, scheduler_timeout_s=60, progress=False
+        )
+    finally:
+        killer.join(timeout=70)
+        for p in (first, second):
+            if p is not None:
+                p.kill()
+                p.wait(timeout=10)
+    assert report.n_ok == 8 and report.executor == "dask"
+    assert "was lost; the scheduler resubmits its" in caplog.text
+    lost = [r.getMessage() for r in caplog.records if "was lost" in r.getMessage()]
+    assert len(lost) == 1 and "trial=" in lost[0]  # names the task it was running
 
 
 if __name__ == "__main__":  # the child of test_sigkill_mid_run_then_resume
