@@ -135,7 +135,7 @@ def main() -> None:
 
         t0 = time.perf_counter()
         cluster = LocalCluster(
-            n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None
+            n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0"
         )
         out["dask_startup_s"] = round(time.perf_counter() - t0, 3)
     pool_all, dask_all, same = [], [], True

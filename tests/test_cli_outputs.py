@@ -343,3 +343,13 @@ def test_unreachable_scheduler_writes_nothing(tmp_path, scenario, capsys) -> Non
     assert main([*args, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout-s", "1"]) == 2
     assert "cannot reach the Dask scheduler" in one_error_line(capsys)
     assert not out.exists()
+
+
+def test_run_into_a_per_plant_folder_of_compare_is_refused(tmp_path, scenario, capsys) -> None:
+    # compare writes grid/ and physics/ experiment tables without a store of their own.
+    grid = tmp_path / "C" / "grid"
+    grid.mkdir(parents=True)
+    (grid / "trials.csv").write_text("trial,mode\n")
+    assert main(["run", str(scenario), "--json", "--out", str(grid)]) == 2
+    assert "holds a result of chaoswarm experiment" in one_error_line(capsys)
+    assert sorted(p.name for p in grid.iterdir()) == ["trials.csv"]

@@ -103,7 +103,7 @@ def dask_address():
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address=":0",
     )
     try:
         yield cluster.scheduler_address
@@ -320,7 +320,7 @@ def empty_cluster():
     """A real Dask scheduler on 127.0.0.1 with no worker (in this process)."""
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(
-        n_workers=0, processes=False, host="127.0.0.1", protocol="tcp", dashboard_address=None
+        n_workers=0, processes=False, host="127.0.0.1", protocol="tcp", dashboard_address=":0"
     )
     try:
         yield cluster

@@ -188,7 +188,7 @@ def test_dask_equals_local(tmp_path: Path) -> None:
     s = load_scenario(_small(tmp_path, duration=3.0))
     local = ex.run_experiment(s, trials=2, out_dir=tmp_path / "local", jobs=1, plots=False)
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
     ) as cluster:
         dask = ex.run_experiment(
             s, trials=2, out_dir=tmp_path / "dask", scheduler=cluster.scheduler_address, plots=False

@@ -270,7 +270,7 @@ def test_dask_gives_the_same_rows_as_the_local_pool(tmp_path: Path) -> None:
     spec = sw.load_sweep(_sweep(tmp_path, '"gnss.sigma_m" = [0.0, 5.0]', trials=1, duration=3.0))
     local = sw.run_sweep(spec, out_dir=tmp_path / "local", jobs=1, plots=False)
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
     ) as cluster:
         dask = sw.run_sweep(
             spec, out_dir=tmp_path / "dask", scheduler=cluster.scheduler_address, plots=False

@@ -21,7 +21,16 @@ a temporary file, flushed, fsync'ed and renamed into place (:func:`os.replace` i
 atomic), so a Ctrl-C or a SIGKILL leaves either the whole row or nothing; a rerun skips
 the keys already there. ``DIR/manifest.json`` holds a fingerprint of the scenario or
 configuration; opening the directory with a different fingerprint raises
-:class:`StoreMismatchError` instead of mixing results of two experiments.
+:class:`StoreMismatchError` instead of mixing results of two experiments. The manifest
+also keeps the run's *shape* (trials, modes): a store may grow (more trials resume) but
+reopening it with a smaller or different shape is refused unless forced, so a finished
+table is never silently replaced by a smaller one.
+
+Dask fails loudly: :func:`preflight` refuses a malformed address at once, an unreachable
+scheduler within seconds, and waits (saying so on the log) at most
+``scheduler_timeout_s`` for a worker, all before the caller writes anything; during a
+run, lost workers and the tasks the scheduler resubmits are logged, and a cluster left
+without any worker for ``scheduler_timeout_s`` ends the run with :class:`ExecutorError`.
 
 Failures: an exception raised by ``fn`` becomes a row with ``status="failed"`` and
 ``error="Type: message"`` (one line), and the other tasks go on; such rows are kept on
