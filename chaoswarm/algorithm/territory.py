@@ -60,13 +60,21 @@ class Territory:
                     f"territory.holes[{i}]", h, "a ring of at least 3 finite [x, y] points"
                 )
             hole_rings.append(ha)
-        poly = Polygon(outer_a, hole_rings)
-        if not poly.is_valid:
+        shell = Polygon(outer_a)
+        if not shell.is_valid:
             raise ScenarioError(
-                "territory.outer", outer, f"a simple, valid polygon ({explain_validity(poly)})"
+                "territory.outer", outer, f"a simple, valid polygon ({explain_validity(shell)})"
             )
-        if poly.area <= 0.0:
+        if shell.area <= 0.0:
             raise ScenarioError("territory.outer", outer, "a polygon with positive area")
+        _check_holes(shell, hole_rings, holes)
+        poly = Polygon(outer_a, hole_rings)
+        if not poly.is_valid:  # e.g. a hole touching the outer ring along an edge
+            raise ScenarioError(
+                "territory.holes",
+                holes,
+                f"rings that leave a valid polygon ({explain_validity(poly)})",
+            )
         self.polygon: Polygon = (
             shapely.orient_polygons(poly) if hasattr(shapely, "orient_polygons") else poly
         )
@@ -84,6 +92,12 @@ class Territory:
             if not self.polygon.contains(Point(c)):
                 raise ScenarioError(
                     f"territory.obstacles[{i}].center_m", c.tolist(), "a point inside the territory"
+                )
+            if Point(c).buffer(r).contains(self.polygon):
+                raise ScenarioError(
+                    f"territory.obstacles[{i}].radius_m",
+                    float(r),
+                    "a radius that leaves part of the territory free (this disc covers it all)",
                 )
 
     @property
@@ -107,6 +121,27 @@ class Territory:
             [np.asarray(r.coords)[:-1] for r in self.polygon.interiors],
             obstacles,
         )
+
+
+def _check_holes(shell: Polygon, rings: list[NDArray[np.float64]], raw: Sequence[object]) -> None:
+    """Each hole is a simple ring inside the outer ring, apart from the other holes."""
+    polys = []
+    for i, ring in enumerate(rings):
+        h = Polygon(ring)
+        if not h.is_valid or h.area <= 0.0:
+            why = explain_validity(h) if not h.is_valid else "zero area"
+            raise ScenarioError(f"territory.holes[{i}]", raw[i], f"a simple ring ({why})")
+        if not shell.contains(h):
+            raise ScenarioError(f"territory.holes[{i}]", raw[i], "a ring inside territory.outer")
+        polys.append(h)
+    if len(polys) > 1:  # pairwise through a tree: up to 1000 holes stay fast
+        a, b = shapely.STRtree(polys).query(polys, predicate="intersects")
+        a, b = a[a < b], b[a < b]
+        if a.size:
+            i, j = int(b[np.argmin(b)]), int(a[np.argmin(b)])
+            raise ScenarioError(
+                f"territory.holes[{i}]", raw[i], f"a ring apart from territory.holes[{j}]"
+            )
 
 
 class CoverageGrid:
@@ -149,6 +184,13 @@ class CoverageGrid:
         self.free: NDArray[np.bool_] = territory.free_xy(self.centers_x, self.centers_y)
         self.n_free = int(self.free.sum())
         if self.n_free == 0:
+            inside = shapely.contains_xy(territory.polygon, self.centers_x, self.centers_y)
+            if inside.any():  # the cell centres in Ω all fall in obstacles
+                raise ScenarioError(
+                    "territory.obstacles",
+                    f"{len(territory.obstacles)} obstacles",
+                    f"obstacles that leave at least one free cell of {cell_size_m:g} m",
+                )
             raise ScenarioError(
                 "territory.cell_size_m",
                 cell_size_m,

@@ -9,10 +9,10 @@ dataclasses. They live in ``core`` because both the scenario schema and the phys
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+from chaoswarm.core import limits as L
 from chaoswarm.core.errors import ScenarioError
 
 
@@ -41,27 +41,15 @@ class FaultKind(StrEnum):
 def _finite(
     key: str, v: float, *, lo: float | None = None, hi: float | None = None, strict_lo: bool = False
 ) -> None:
-    if not math.isfinite(v):
-        raise ScenarioError(key, v, "a finite number")
-    if lo is not None and (v <= lo if strict_lo else v < lo):
-        raise ScenarioError(
-            key,
-            v,
-            f"a number {'>' if strict_lo else '>='} {lo:g}"
-            + (f" and <= {hi:g}" if hi is not None else ""),
-        )
-    if hi is not None and v > hi:
-        raise ScenarioError(
-            key, v, f"a number <= {hi:g}" + (f" and >= {lo:g}" if lo is not None else "")
-        )
+    L.check_range(key, v, lo, hi, strict_lo=strict_lo)
 
 
-def _positive(key: str, v: float) -> None:
-    _finite(key, v, lo=0.0, strict_lo=True)
+def _positive(key: str, v: float, hi: float | None = None) -> None:
+    _finite(key, v, lo=0.0, hi=hi, strict_lo=True)
 
 
-def _nonneg(key: str, v: float) -> None:
-    _finite(key, v, lo=0.0)
+def _nonneg(key: str, v: float, hi: float | None = None) -> None:
+    _finite(key, v, lo=0.0, hi=hi)
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,16 +61,18 @@ class PhysicsConfig:
     obstacle_height_m: float = 60.0
 
     def __post_init__(self) -> None:
-        if self.physics_hz < 1:
-            raise ScenarioError("physics_hz", self.physics_hz, "an integer >= 1")
+        if not 1 <= self.physics_hz <= L.MAX_PHYSICS_HZ:
+            raise ScenarioError(
+                "physics_hz", self.physics_hz, f"an integer in [1, {L.MAX_PHYSICS_HZ}]"
+            )
         if self.autopilot_hz < 1 or self.physics_hz % self.autopilot_hz:
             raise ScenarioError(
                 "autopilot_hz",
                 self.autopilot_hz,
                 f"an integer divisor of physics_hz = {self.physics_hz}",
             )
-        _positive("altitude_m", self.altitude_m)
-        _positive("obstacle_height_m", self.obstacle_height_m)
+        _positive("altitude_m", self.altitude_m, L.MAX_ALTITUDE_M)
+        _positive("obstacle_height_m", self.obstacle_height_m, L.MAX_ALTITUDE_M)
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,14 +88,14 @@ class WindConfig:
     shear_ref_height_m: float = 10.0
 
     def __post_init__(self) -> None:
-        _nonneg("speed_mps", self.speed_mps)
-        _finite("from_deg", self.from_deg)
-        _nonneg("gust_amplitude_mps", self.gust_amplitude_mps)
-        _positive("gust_length_m", self.gust_length_m)
-        _nonneg("gust_start_s", self.gust_start_s)
-        _positive("turbulence_airspeed_mps", self.turbulence_airspeed_mps)
+        _nonneg("speed_mps", self.speed_mps, L.MAX_WIND_MPS)
+        _finite("from_deg", self.from_deg, lo=-L.MAX_ANGLE_DEG, hi=L.MAX_ANGLE_DEG)
+        _nonneg("gust_amplitude_mps", self.gust_amplitude_mps, L.MAX_WIND_MPS)
+        _positive("gust_length_m", self.gust_length_m, L.MAX_DISTANCE_M)
+        _nonneg("gust_start_s", self.gust_start_s, L.MAX_DURATION_S)
+        _positive("turbulence_airspeed_mps", self.turbulence_airspeed_mps, L.MAX_SPEED_MPS)
         _finite("shear_exponent", self.shear_exponent, lo=0.0, hi=1.0)
-        _positive("shear_ref_height_m", self.shear_ref_height_m)
+        _positive("shear_ref_height_m", self.shear_ref_height_m, L.MAX_ALTITUDE_M)
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,13 +108,13 @@ class GnssConfig:
 
     def __post_init__(self) -> None:
         if self.sigma_m is not None:
-            _nonneg("sigma_m", self.sigma_m)
+            _nonneg("sigma_m", self.sigma_m, L.MAX_GNSS_SIGMA_M)
         if self.rate_hz is not None:
-            _positive("rate_hz", self.rate_hz)
+            _finite("rate_hz", self.rate_hz, lo=L.MIN_GNSS_RATE_HZ, hi=L.MAX_GNSS_RATE_HZ)
         if self.lag_s is not None:
-            _nonneg("lag_s", self.lag_s)
+            _nonneg("lag_s", self.lag_s, L.MAX_LATENCY_S)
         if self.bias_tau_s is not None:
-            _positive("bias_tau_s", self.bias_tau_s)
+            _positive("bias_tau_s", self.bias_tau_s, L.MAX_TIME_CONSTANT_S)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,8 +124,8 @@ class LinkConfig:
     loss: float = 0.0
 
     def __post_init__(self) -> None:
-        _nonneg("latency_s", self.latency_s)
-        _nonneg("jitter_s", self.jitter_s)
+        _nonneg("latency_s", self.latency_s, L.MAX_LATENCY_S)
+        _nonneg("jitter_s", self.jitter_s, L.MAX_LATENCY_S)
         _finite("loss", self.loss, lo=0.0, hi=1.0)
         if self.loss >= 1.0:
             raise ScenarioError("loss", self.loss, "a probability in [0, 1)")

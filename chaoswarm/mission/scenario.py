@@ -11,7 +11,9 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import logging
 import math
+import stat
 import tomllib
 import types
 import typing
@@ -22,6 +24,7 @@ from typing import Any
 
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, Params
+from chaoswarm.core import limits as L
 from chaoswarm.core.config import (
     AutopilotConfig,
     FaultConfig,
@@ -38,6 +41,8 @@ from chaoswarm.core.config import (
 )
 from chaoswarm.core.errors import ScenarioError
 
+log = logging.getLogger(__name__)
+
 
 class PlantKind(StrEnum):
     GRID = "grid"
@@ -53,7 +58,9 @@ class ObstacleSpec:
     radius_m: float
 
     def __post_init__(self) -> None:
-        _positive("radius_m", self.radius_m)
+        for i, c in enumerate(self.center_m):
+            _finite(f"center_m[{i}]", c, lo=-L.MAX_COORD_M, hi=L.MAX_COORD_M)
+        _positive("radius_m", self.radius_m, L.MAX_COORD_M)
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,12 +72,12 @@ class RandomObstacles:
     clearance_m: float = 5.0  #: minimum gap between discs and to the boundary
 
     def __post_init__(self) -> None:
-        if self.count < 1:
-            raise ScenarioError("count", self.count, "an integer >= 1")
+        if not 1 <= self.count <= L.MAX_RANDOM_OBSTACLES:
+            raise ScenarioError("count", self.count, f"an integer in [1, {L.MAX_RANDOM_OBSTACLES}]")
         lo, hi = self.density
         if not (0.0 <= lo <= hi < 0.9):
             raise ScenarioError("density", list(self.density), "[lo, hi] with 0 <= lo <= hi < 0.9")
-        _nonneg("clearance_m", self.clearance_m)
+        _nonneg("clearance_m", self.clearance_m, L.MAX_DISTANCE_M)
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,10 +89,28 @@ class TerritoryConfig:
     random_obstacles: RandomObstacles | None = None
 
     def __post_init__(self) -> None:
-        _positive("cell_size_m", self.cell_size_m)
+        _finite("cell_size_m", self.cell_size_m, lo=L.MIN_CELL_SIZE_M, hi=L.MAX_CELL_SIZE_M)
         if len(self.outer) < 3:
             raise ScenarioError(
                 "outer", [list(p) for p in self.outer], "at least 3 [x, y] points in metres"
+            )
+        if len(self.holes) > L.MAX_HOLES:
+            raise ScenarioError("holes", len(self.holes), f"at most {L.MAX_HOLES} holes")
+        n_vertices = len(self.outer) + sum(len(h) for h in self.holes)
+        if n_vertices > L.MAX_POLYGON_VERTICES:
+            raise ScenarioError(
+                "outer" if not self.holes else "holes",
+                f"{n_vertices} vertices",
+                f"at most {L.MAX_POLYGON_VERTICES} vertices (outer ring and holes together)",
+            )
+        rings = (("outer", self.outer), *((f"holes[{i}]", h) for i, h in enumerate(self.holes)))
+        for name, ring in rings:
+            for j, pt in enumerate(ring):
+                for c in pt:
+                    _finite(f"{name}[{j}]", c, lo=-L.MAX_COORD_M, hi=L.MAX_COORD_M)
+        if len(self.obstacles) > L.MAX_OBSTACLES:
+            raise ScenarioError(
+                "obstacles", len(self.obstacles), f"at most {L.MAX_OBSTACLES} obstacles"
             )
 
 
@@ -109,20 +134,40 @@ class MissionConfig:
     trajectory_every: int = 10  #: keep one truth sample every this many ticks for plots
 
     def __post_init__(self) -> None:
-        _positive("duration_s", self.duration_s)
-        _positive("tick_s", self.tick_s)
-        if self.tick_s > self.duration_s:
+        _positive("duration_s", self.duration_s, L.MAX_DURATION_S)
+        _finite("tick_s", self.tick_s, lo=L.MIN_TICK_S, hi=min(L.MAX_TICK_S, self.duration_s))
+        ticks = self.duration_s / self.tick_s
+        # A tick that does not divide the duration would silently fly round(ticks) ticks,
+        # i.e. another duration than the one asked for (60 s at 0.7 s: 60.2 s).
+        if abs(ticks - round(ticks)) > 1e-9 * ticks:
             raise ScenarioError(
-                "tick_s", self.tick_s, f"a number in (0, duration_s = {self.duration_s:g}]"
+                "tick_s",
+                self.tick_s,
+                f"a tick that divides duration_s = {self.duration_s:g} "
+                f"(it gives {ticks:.6g} ticks, which would fly {round(ticks) * self.tick_s:g} s)",
             )
-        _positive("adapt_period_s", self.adapt_period_s)
-        _positive("slow_period_s", self.slow_period_s)
-        _nonneg("start_spacing_m", self.start_spacing_m)
-        if self.region_cells < 1:
-            raise ScenarioError("region_cells", self.region_cells, "an integer >= 1")
+        if round(ticks) > L.MAX_TICKS:
+            raise ScenarioError(
+                "tick_s",
+                self.tick_s,
+                f"at most {L.MAX_TICKS:.0e} ticks in duration_s = {self.duration_s:g} "
+                f"(a tick >= {self.duration_s / L.MAX_TICKS:g} s)",
+            )
+        _positive("adapt_period_s", self.adapt_period_s, L.MAX_DURATION_S)
+        _positive("slow_period_s", self.slow_period_s, L.MAX_DURATION_S)
+        if self.start_m is not None:
+            for i, c in enumerate(self.start_m):
+                _finite(f"start_m[{i}]", c, lo=-L.MAX_COORD_M, hi=L.MAX_COORD_M)
+        _nonneg("start_spacing_m", self.start_spacing_m, L.MAX_DISTANCE_M)
+        if not 1 <= self.region_cells <= L.MAX_REGION_CELLS:
+            raise ScenarioError(
+                "region_cells", self.region_cells, f"an integer in [1, {L.MAX_REGION_CELLS}]"
+            )
         _finite("region_threshold", self.region_threshold, lo=0.0, hi=1.0, strict_lo=True)
-        if self.trajectory_every < 1:
-            raise ScenarioError("trajectory_every", self.trajectory_every, "an integer >= 1")
+        if not 1 <= self.trajectory_every <= L.MAX_TICKS:
+            raise ScenarioError(
+                "trajectory_every", self.trajectory_every, f"an integer in [1, {L.MAX_TICKS}]"
+            )
 
     @property
     def n_ticks(self) -> int:
@@ -140,20 +185,20 @@ class FleetConfig:
     max_turn_rate_deg_s: float = 90.0
 
     def __post_init__(self) -> None:
-        if self.count < 1:
-            raise ScenarioError("count", self.count, "an integer >= 1")
-        _positive("cruise_speed_mps", self.cruise_speed_mps)
-        _positive("scan_width_m", self.scan_width_m)
-        _positive("battery_wh", self.battery_wh)
+        if not 1 <= self.count <= L.MAX_DRONES:
+            raise ScenarioError("count", self.count, f"an integer in [1, {L.MAX_DRONES}]")
+        _positive("cruise_speed_mps", self.cruise_speed_mps, L.MAX_SPEED_MPS)
+        _positive("scan_width_m", self.scan_width_m, L.MAX_SCAN_WIDTH_M)
+        _positive("battery_wh", self.battery_wh, L.MAX_BATTERY_WH)
         if self.max_speed_mps is not None:
-            _positive("max_speed_mps", self.max_speed_mps)
+            _positive("max_speed_mps", self.max_speed_mps, L.MAX_SPEED_MPS)
             if self.max_speed_mps < self.cruise_speed_mps:
                 raise ScenarioError(
                     "max_speed_mps",
                     self.max_speed_mps,
                     f"a speed >= cruise_speed_mps ({self.cruise_speed_mps:g})",
                 )
-        _positive("max_turn_rate_deg_s", self.max_turn_rate_deg_s)
+        _positive("max_turn_rate_deg_s", self.max_turn_rate_deg_s, L.MAX_TURN_RATE_DEG_S)
 
 
 @dataclass(frozen=True, slots=True)
@@ -163,7 +208,7 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         _finite("alpha", self.alpha, lo=0.0, hi=1.0, strict_lo=True)
-        _nonneg("t_r_cap_s", self.t_r_cap_s)
+        _nonneg("t_r_cap_s", self.t_r_cap_s, L.MAX_TIME_CONSTANT_S)
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,11 +296,14 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(key, value, "an integer")
+        if abs(value) > L.MAX_INT:
+            raise ScenarioError(key, value, f"an integer in [-{L.MAX_INT}, {L.MAX_INT}]")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ScenarioError(key, value, "a number")
-        if not math.isfinite(value):
+        huge_int = isinstance(value, int) and abs(value) > L.MAX_INT  # no float holds it
+        if huge_int or not math.isfinite(value):
             raise ScenarioError(key, value, "a finite number")
         return float(value)
     if tp is str:
@@ -330,26 +378,72 @@ _TOP = {
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; raise ScenarioError on a missing, unreadable or malformed file."""
+    """Read a TOML file; raise ScenarioError on a missing, unreadable or malformed file.
+
+    Only a regular file of at most :data:`~chaoswarm.core.limits.MAX_FILE_BYTES` is
+    opened: a directory, a FIFO or a device (``/dev/zero``) is refused from its
+    ``stat`` before any read, so it can neither block nor fill the memory.
+    """
     p = Path(path)
-    if not p.exists():
-        raise ScenarioError("file", str(p), "an existing TOML file", file=str(p))
-    if p.is_dir():
-        raise ScenarioError("file", str(p), "a TOML file, not a directory", file=str(p))
+    f = str(p)
     try:
-        text = p.read_bytes().decode("utf-8")
-    except UnicodeDecodeError:
-        raise ScenarioError("file", str(p), "a UTF-8 text file", file=str(p)) from None
+        st = p.stat()
+    except FileNotFoundError:
+        raise ScenarioError("file", f, "an existing TOML file", file=f) from None
     except OSError as e:
+        raise ScenarioError("file", f, f"a readable file ({e.strerror})", file=f) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ScenarioError("file", f, "a TOML file, not a directory", file=f)
+    if not stat.S_ISREG(st.st_mode):
+        raise ScenarioError("file", f, "a regular TOML file (not a device, FIFO or socket)", file=f)
+    limit = L.MAX_FILE_BYTES
+    if st.st_size > limit:
         raise ScenarioError(
-            "file", str(p), f"a readable file ({e.strerror})", file=str(p)
-        ) from None
+            "file",
+            f,
+            f"a file of at most {L.format_bytes(limit)} (it has {st.st_size} bytes)",
+            file=f,
+        )
+    try:
+        with p.open("rb") as fh:
+            data = fh.read(limit + 1)  # the file may have grown since stat
+        if len(data) > limit:
+            raise ScenarioError("file", f, f"a file of at most {L.format_bytes(limit)}", file=f)
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ScenarioError("file", f, "a UTF-8 text file", file=f) from None
+    except OSError as e:
+        raise ScenarioError("file", f, f"a readable file ({e.strerror})", file=f) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
+        raise ScenarioError("toml", str(e).splitlines()[0], "valid TOML syntax", file=f) from None
+    except RecursionError:  # tomllib parses nested arrays recursively
         raise ScenarioError(
-            "toml", str(e).splitlines()[0], "valid TOML syntax", file=str(p)
+            "toml", "deeply nested arrays", f"at most {L.MAX_NESTING} levels of nesting", file=f
         ) from None
+
+
+def check_document(raw: Any) -> None:
+    """Refuse a raw mapping nested too deeply or holding an integer beyond int64.
+
+    Walks the document without recursion, so no depth can raise RecursionError; runs
+    before the schema, whose messages (and ``repr``) would otherwise meet the raw value.
+    """
+    stack: list[tuple[str, Any, int]] = [("", raw, 0)]
+    while stack:
+        key, node, depth = stack.pop()
+        if isinstance(node, dict | list):
+            if depth > L.MAX_NESTING:
+                raise ScenarioError(
+                    key, "nested arrays or tables", f"at most {L.MAX_NESTING} levels of nesting"
+                )
+            items = node.items() if isinstance(node, dict) else enumerate(node)
+            for k, v in items:
+                sub = f"{key}[{k}]" if isinstance(node, list) else (f"{key}.{k}" if key else str(k))
+                stack.append((sub, v, depth + 1))
+        elif isinstance(node, int) and not isinstance(node, bool) and abs(node) > L.MAX_INT:
+            raise ScenarioError(key, node, f"an integer in [-{L.MAX_INT}, {L.MAX_INT}]")
 
 
 def apply_overrides(raw: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
@@ -392,6 +486,9 @@ def apply_overrides(raw: dict[str, Any], overrides: dict[str, Any]) -> dict[str,
 def scenario_from_dict(raw: dict[str, Any], *, source: str | None = None) -> Scenario:
     """Validate a raw mapping into a :class:`Scenario`."""
     try:
+        if not isinstance(raw, dict):
+            raise ScenarioError("scenario", type(raw).__name__, "a table of sections")
+        check_document(raw)
         return _scenario_from_dict(raw, source)
     except ScenarioError as e:
         raise (e.with_file(source) if source and not e.file else e) from None
@@ -406,21 +503,28 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
                 k, raw[k], f"a known top-level key (one of {', '.join(sorted(_TOP))})"
             )
     name = raw.get("name", Path(source).stem if source else "scenario")
-    if not isinstance(name, str) or not name:
-        raise ScenarioError("name", name, "a non-empty string")
+    _check_name(name)
     seed = raw.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ScenarioError("seed", seed, "an integer >= 0")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= L.MAX_INT:
+        raise ScenarioError("seed", seed, f"an integer in [0, {L.MAX_INT}]")
     description = raw.get("description", "")
-    if not isinstance(description, str):
-        raise ScenarioError("description", description, "a string")
+    if not isinstance(description, str) or len(description) > L.MAX_DESCRIPTION_CHARS:
+        raise ScenarioError(
+            "description", description, f"a string of at most {L.MAX_DESCRIPTION_CHARS} characters"
+        )
     if "territory" not in raw:
         raise ScenarioError("territory", None, "a [territory] table (required)")
     territory = _coerce(TerritoryConfig, raw["territory"], "territory")
     fleet_raw = raw.get("fleet")
     if not isinstance(fleet_raw, list) or not fleet_raw:
         raise ScenarioError("fleet", fleet_raw, "at least one [[fleet]] group with count >= 1")
+    if len(fleet_raw) > L.MAX_DRONES:
+        raise ScenarioError("fleet", f"{len(fleet_raw)} groups", f"at most {L.MAX_DRONES} groups")
     fleet = tuple(_coerce(FleetConfig, g, f"fleet[{i}]") for i, g in enumerate(fleet_raw))
+    if sum(g.count for g in fleet) > L.MAX_DRONES:
+        raise ScenarioError(
+            "fleet", f"{sum(g.count for g in fleet)} drones", f"at most {L.MAX_DRONES} drones"
+        )
     from chaoswarm.core.airframes import available_airframes
 
     known = available_airframes()
@@ -446,12 +550,10 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
     faults_raw = raw.get("faults", [])
     if not isinstance(faults_raw, list):
         raise ScenarioError("faults", faults_raw, "an array of [[faults]] tables")
+    if len(faults_raw) > L.MAX_FAULTS:
+        raise ScenarioError("faults", f"{len(faults_raw)} faults", f"at most {L.MAX_FAULTS}")
     faults = tuple(_coerce(FaultConfig, f, f"faults[{i}]") for i, f in enumerate(faults_raw))
-    n = sum(g.count for g in fleet)
-    for i, f in enumerate(faults):
-        if f.drone is not None and f.drone >= n:
-            raise ScenarioError(f"faults[{i}].drone", f.drone, f"a drone index in 0..{n - 1}")
-    return Scenario(
+    scenario = Scenario(
         name=name,
         seed=seed,
         description=description,
@@ -462,6 +564,174 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
         source=source,
         **sections,
     )
+    _check_engine(scenario.engine)
+    _check_faults(scenario)
+    check_plant(scenario, scenario.mission.plant)
+    check_resources(scenario)
+    return scenario
+
+
+def _check_name(name: Any) -> None:
+    # The name becomes part of an output folder (runs/<name>-<mode>-...): no separators.
+    bad = (
+        not isinstance(name, str)
+        or not name
+        or len(name) > L.MAX_NAME_CHARS
+        or name.startswith(".")
+        or any(c in name for c in "/\\")
+        or not name.isprintable()
+    )
+    if bad:
+        raise ScenarioError(
+            "name",
+            name,
+            f"a non-empty printable string of at most {L.MAX_NAME_CHARS} characters, "
+            "without '/' or a backslash and not starting with '.'",
+        )
+
+
+#: Upper bounds of the ``[engine]`` constants by field name (the engine checks the lower ones).
+_ENGINE_BOUNDS: dict[str, tuple[float, str]] = {
+    "ray_samples_max": (L.MAX_RAY_SAMPLES, ""),
+    "anti_jamming_stuck_threshold": (L.MAX_ENGINE_COUNT, ""),
+    "swarm_stuck_consecutive": (L.MAX_ENGINE_COUNT, ""),
+    "stuck_cell_visits_min": (L.MAX_ENGINE_COUNT, ""),
+}
+
+
+def _check_engine(engine: Any) -> None:
+    """Upper bounds on the ``[engine]`` constants: distances, times, weights, counts."""
+    if engine is None:
+        return
+    for f in fields(engine):
+        v = getattr(engine, f.name)
+        if isinstance(v, bool):
+            continue
+        key = f"engine.{f.name}"
+        if f.name in _ENGINE_BOUNDS:
+            hi = _ENGINE_BOUNDS[f.name][0]
+        elif f.name.endswith("_m"):
+            hi = L.MAX_DISTANCE_M
+        elif f.name.endswith("_s"):
+            hi = L.MAX_TIME_CONSTANT_S
+        elif isinstance(v, int):
+            hi = L.MAX_ENGINE_COUNT
+        else:
+            hi = L.MAX_WEIGHT
+        if v > hi:
+            what = "an integer" if isinstance(v, int) else "a number"
+            raise ScenarioError(key, v, f"{what} <= {hi:g}")
+
+
+def _check_faults(scenario: Scenario) -> None:
+    """Every fault starts within the mission; a drone index exists."""
+    faults = scenario.faults
+    if len(faults) > L.MAX_FAULTS:
+        raise ScenarioError("faults", f"{len(faults)} faults", f"at most {L.MAX_FAULTS}")
+    n = scenario.n_drones
+    end = scenario.mission.duration_s
+    for i, f in enumerate(faults):
+        drone = getattr(f, "drone", None)
+        if drone is not None and drone >= n:
+            raise ScenarioError(f"faults[{i}].drone", drone, f"a drone index in 0..{n - 1}")
+        # A fault that starts at or after the end would be accepted and never happen.
+        for k in ("at_s", "from_s"):
+            t = getattr(f, k, None)
+            if t is not None and t >= end:
+                raise ScenarioError(
+                    f"faults[{i}].{k}", t, f"a time < mission.duration_s = {end:g} s"
+                )
+        t = getattr(f, "to_s", None)
+        if t is not None and t > end:
+            log.warning(
+                "%s: faults[%d].to_s = %g is after the mission's end (%g s): "
+                "the fault lasts to the end",
+                scenario.source or scenario.name,
+                i,
+                t,
+                end,
+            )
+
+
+def check_plant(scenario: Scenario, plant: PlantKind) -> None:
+    """Check that the scenario can run on ``plant`` (call it when ``--plant`` overrides).
+
+    The physics plant steps a tick in whole physics steps (``sim3d``'s rule, mirrored
+    here so that a bad tick fails at load, not after the plant's start-up).
+
+    Raises
+    ------
+    ScenarioError
+        ``mission.tick_s`` that is not a whole number (>= 1) of 1/physics_hz steps.
+    """
+    if plant is not PlantKind.PHYSICS:
+        return
+    hz = scenario.physics.physics_hz
+    tick = scenario.mission.tick_s
+    steps = tick * hz
+    if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
+        raise ScenarioError(
+            "mission.tick_s",
+            tick,
+            f"a whole number of physics steps of 1/{hz} s on the physics plant "
+            f"(physics.physics_hz = {hz})",
+        )
+
+
+def check_resources(scenario: Scenario) -> None:
+    """Refuse a mission whose grid or memory estimate exceeds the limits, before allocating.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the key that dominates the estimate, e.g. ``territory.cell_size_m = 0.01:
+        expected at most 2e+07 grid cells (this gives 2.1e+09)``.
+    """
+    tc = scenario.territory
+    xs = [p[0] for p in tc.outer]
+    ys = [p[1] for p in tc.outer]
+    cell = tc.cell_size_m
+    nx = max(1, math.ceil((max(xs) - min(xs)) / cell - 1e-9))
+    ny = max(1, math.ceil((max(ys) - min(ys)) / cell - 1e-9))
+    if nx * ny > L.MAX_GRID_CELLS:
+        raise ScenarioError(
+            "territory.cell_size_m",
+            cell,
+            f"at most {L.MAX_GRID_CELLS:.0e} grid cells (this cell gives {nx} x {ny} = "
+            f"{nx * ny:.2g})",
+        )
+    mc = scenario.mission
+    n = scenario.n_drones
+    widest = max(range(len(scenario.fleet)), key=lambda i: scenario.fleet[i].scan_width_m)
+    half_cells = math.ceil(scenario.fleet[widest].scan_width_m / 2 / cell) + 1
+    n_obst = len(tc.obstacles) + (tc.random_obstacles.count if tc.random_obstacles else 0)
+    terms = L.mission_memory_bytes(
+        nx=nx,
+        ny=ny,
+        n_ticks=mc.n_ticks,
+        n_drones=n,
+        n_obstacles=n_obst,
+        footprint_half_cells=half_cells,
+        trajectory_every=mc.trajectory_every,
+        in_flight_ticks=math.ceil((scenario.link.latency_s + scenario.link.jitter_s) / mc.tick_s)
+        + 1,
+        physics=mc.plant is PlantKind.PHYSICS,
+    )
+    total = sum(terms.values())
+    if total > L.MAX_MEMORY_BYTES:
+        key, value = {
+            "grid": ("territory.cell_size_m", cell),
+            "footprint": (f"fleet[{widest}].scan_width_m", scenario.fleet[widest].scan_width_m),
+            "ticks": ("mission.tick_s", mc.tick_s),
+            "trajectory": ("mission.trajectory_every", mc.trajectory_every),
+            "links": ("link.latency_s", scenario.link.latency_s),
+        }.get(max(terms, key=terms.__getitem__), ("fleet", f"{n} drones"))
+        raise ScenarioError(
+            key,
+            value,
+            f"a mission within the memory limit: it would need {L.format_bytes(total)}; "
+            f"at most {L.format_bytes(L.MAX_MEMORY_BYTES)}",
+        )
 
 
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
