@@ -74,6 +74,79 @@ CASES = {
         "territory.cell_size_m",
     ),
     "bad_param": (lambda: _ok() + "\n[params]\npsi_max = 90.0\n", "params.psi_max"),
+    # issue #10: values beyond any physical bound, named by their own key
+    "tick_not_dividing": (
+        lambda: _ok().replace("duration_s = 2.0", "duration_s = 2.0\ntick_s = 0.7"),
+        "mission.tick_s",
+    ),
+    "physics_tick": (
+        lambda: _ok().replace(
+            "duration_s = 2.0", 'duration_s = 2.0\ntick_s = 0.001\nplant = "physics"'
+        ),
+        "mission.tick_s",
+    ),
+    "altitude_1e308": (lambda: _ok() + "[physics]\naltitude_m = 1e308\n", "physics.altitude_m"),
+    "gnss_lag_1e308": (lambda: _ok() + "[gnss]\nlag_s = 1e308\n", "gnss.lag_s"),
+    "gnss_rate_1e308": (lambda: _ok() + "[gnss]\nrate_hz = 1e308\n", "gnss.rate_hz"),
+    "gnss_sigma_1e308": (lambda: _ok() + "[gnss]\nsigma_m = 1e308\n", "gnss.sigma_m ="),
+    "wind_1e308": (lambda: _ok() + "[wind]\nspeed_mps = 1e308\n", "wind.speed_mps"),
+    "latency_1e308": (lambda: _ok() + "[link]\nlatency_s = 1e308\n", "link.latency_s"),
+    "battery_1e308": (
+        lambda: _ok().replace("battery_wh = 593.0", "battery_wh = 1e308"),
+        "fleet[0].battery_wh",
+    ),
+    "max_speed_1e308": (lambda: _ok() + "max_speed_mps = 1e308\n", "fleet[0].max_speed_mps"),
+    "speed_1e308": (lambda: _ok(speed=1e308), "fleet[0].cruise_speed_mps"),
+    "count_int64": (lambda: _ok(count=2**63 - 1), "fleet[0].count"),
+    "count_beyond_int64": (lambda: _ok(count=10**30), "fleet[0].count"),
+    "coordinate_1e308": (lambda: _ok().replace("[200.0, 0.0]", "[1e308, 0.0]"), "territory.outer"),
+    "obstacle_covers_all": (
+        lambda: _ok().replace("radius_m = 10.0", "radius_m = 5000.0"),
+        "territory.obstacles[0].radius_m",
+    ),
+    "hole_outside": (
+        lambda: _ok().replace(
+            "cell_size_m = 10.0",
+            "cell_size_m = 10.0\nholes = [[[500.0, 500.0], [510.0, 500.0], [510.0, 510.0]]]",
+        ),
+        "territory.holes[0]",
+    ),
+    "bowtie_hole": (
+        lambda: _ok().replace(
+            "cell_size_m = 10.0",
+            "cell_size_m = 10.0\nholes = [[[100.0, 20.0], [140.0, 60.0], [140.0, 20.0], [100.0, 60.0]]]",
+        ),
+        "territory.holes[0]",
+    ),
+    "blackout_after_end": (
+        lambda: _ok() + '[[faults]]\nkind = "link_blackout"\nfrom_s = 100.0\nto_s = 200.0\n',
+        "faults[0].from_s",
+    ),
+    "loss_after_end": (
+        lambda: _ok() + '[[faults]]\nkind = "drone_loss"\ndrone = 0\nat_s = 5.0\n',
+        "faults[0].at_s",
+    ),
+    "grid_too_large": (
+        lambda: _ok().replace("cell_size_m = 10.0", "cell_size_m = 0.01"),
+        "territory.cell_size_m",
+    ),
+    "memory_too_large": (
+        lambda: (
+            _ok()
+            .replace("cell_size_m = 10.0", "cell_size_m = 0.05")
+            .replace("scan_width_m = 40.0", "scan_width_m = 1000.0")
+        ),
+        "fleet[0].scan_width_m",
+    ),
+    "nested_too_deep": (
+        lambda: _ok().replace("[mission]", "[mission]\nstart_m = [[[[[[[[1.0]]]]]]]]"),
+        "mission.start_m",
+    ),
+    "nested_beyond_recursion": (
+        lambda: "x = " + "[" * 20_000 + "]" * 20_000 + "\n" + _ok(),
+        "toml",
+    ),
+    "name_with_separator": (lambda: _ok().replace('name = "t"', 'name = "../../etc"'), "name"),
 }
 
 
@@ -137,3 +210,38 @@ def test_finished_result_not_overwritten(
     assert main(["run", str(path), "--out", str(out), "--json", "--no-plots", "--seed", "3"]) == 2
     assert "never overwritten" in capsys.readouterr().err
     assert (out / "result.json").read_bytes() == before
+
+
+@pytest.mark.parametrize("what", ["dev_zero", "fifo", "too_big"])
+def test_only_small_regular_files_are_read(
+    what: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A device, a FIFO (whose open would block) or a huge file: one line, exit 2, promptly."""
+    import os
+    import time
+
+    if what == "dev_zero":
+        path = Path("/dev/zero")
+    elif what == "fifo":
+        path = tmp_path / "pipe.toml"
+        os.mkfifo(path)
+    else:
+        path = tmp_path / "big.toml"
+        path.write_text(_ok() + "# " + "x" * (1 << 20) + "\n")
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    rc = main(["run", str(path), "--out", str(out)])
+    assert time.monotonic() - t0 < 5.0
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert str(path) in err and "file" in err
+    assert not out.exists()
+
+
+def test_grid_estimate_is_stated_in_the_message(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = _write(tmp_path, CASES["memory_too_large"][0]())
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "would need" in err and "GiB" in err and "at most 4 GiB" in err, err

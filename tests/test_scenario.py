@@ -151,3 +151,92 @@ def test_launch_slots_are_distinct(seed: int) -> None:
     p = setup.start_pos_m
     d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
     assert np.all(d[np.triu_indices(len(p), 1)] >= 5.0 - 1e-9)
+
+
+# --- bounds and limits (issue #10) ---------------------------------------------------------
+
+
+def test_tick_must_divide_the_duration() -> None:
+    s = load_scenario(SCEN / "paper.toml", {"mission.tick_s": 0.05})  # 60 / 0.05 = 1200
+    assert s.mission.n_ticks == 1200
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(SCEN / "paper.toml", {"mission.tick_s": 0.7})  # 85.7 ticks: 60.2 s
+    assert "mission.tick_s" in str(e.value) and "60.2 s" in str(e.value)
+
+
+def test_physics_tick_checked_at_load_and_on_override() -> None:
+    from chaoswarm.mission.scenario import check_plant
+
+    grid = load_scenario(SCEN / "paper.toml", {"mission.tick_s": 0.001})  # fine on the grid
+    with pytest.raises(ScenarioError) as e:
+        check_plant(grid, PlantKind.PHYSICS)  # 0.24 physics steps of 1/240 s
+    assert "mission.tick_s" in str(e.value) and "1/240 s" in str(e.value)
+    with pytest.raises(ScenarioError):
+        load_scenario(SCEN / "sitl_calm.toml", {"mission.tick_s": 0.001})
+    # 1/48 s is 5 physics steps at 240 Hz; 2.875 s is 138 such ticks
+    ok = load_scenario(
+        SCEN / "sitl_calm.toml", {"mission.tick_s": 1 / 48, "mission.duration_s": 2.875}
+    )
+    check_plant(ok, PlantKind.PHYSICS)
+
+
+def test_fault_ending_after_the_mission_is_said_once(caplog: pytest.LogCaptureFixture) -> None:
+    over = {"mission.duration_s": 10.0}
+    raw_fault = [{"kind": "link_blackout", "from_s": 5.0, "to_s": 20.0}]
+    with caplog.at_level("WARNING"):
+        s = load_scenario(SCEN / "paper.toml", {**over, "faults": raw_fault})
+    assert len(s.faults) == 1
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and "faults[0].to_s" in lines[0] and "\n" not in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ({"engine.lookahead_m": 1e308}, "engine.lookahead_m"),
+        ({"engine.ray_samples_max": 2**63 - 1}, "engine.ray_samples_max"),
+        ({"engine.w_head": 1e308}, "engine.w_head"),
+        ({"mission.region_cells": 2**63 - 1}, "mission.region_cells"),
+        ({"mission.start_spacing_m": 1e308}, "mission.start_spacing_m"),
+        ({"mission.duration_s": 1e9}, "mission.duration_s"),
+        ({"mission.tick_s": 1e-9}, "mission.tick_s"),
+        ({"territory.cell_size_m": 1e-300}, "territory.cell_size_m"),
+        ({"territory.random_obstacles.count": 2**63 - 1}, "territory.random_obstacles.count"),
+        ({"wind.gust_amplitude_mps": 1e308}, "wind.gust_amplitude_mps"),
+        ({"wind.shear_ref_height_m": 1e308}, "wind.shear_ref_height_m"),
+        ({"physics.physics_hz": 2**63 - 1}, "physics.physics_hz"),
+        ({"gnss.bias_tau_s": 1e308}, "gnss.bias_tau_s"),
+        ({"controller.t_r_cap_s": 1e308}, "controller.t_r_cap_s"),
+        ({"seed": 2**64}, "seed"),
+        ({"params.b": 10**400}, "params.b"),
+        ({"mission.duration_s": 10**400}, "mission.duration_s"),
+    ],
+)
+def test_upper_bounds(override: dict, key: str) -> None:
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(SCEN / "paper.toml", override)
+    assert f"{key} = " in str(e.value), str(e.value)
+
+
+def test_nesting_is_refused_without_recursion() -> None:
+    from chaoswarm.mission.scenario import scenario_from_dict
+
+    deep: list = []
+    node = deep
+    for _ in range(100_000):  # far beyond the interpreter's recursion limit
+        node.append([])
+        node = node[0]
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_dict({"name": "t", "description": deep})
+    assert "nesting" in str(e.value)
+
+
+def test_limits_for_the_command_line() -> None:
+    """The CLI bounds flight-test arguments with these (docs/reliability.md)."""
+    from chaoswarm.core import limits
+
+    assert limits.MAX_FLIGHT_TEST_S == 3600.0 and limits.MAX_WIND_MPS == 60.0
+    limits.check_range("--duration-s", 10.0, 0.0, limits.MAX_FLIGHT_TEST_S, strict_lo=True)
+    with pytest.raises(ScenarioError) as e:
+        limits.check_range("--wind-mps", 1e308, 0.0, limits.MAX_WIND_MPS)
+    assert str(e.value) == "--wind-mps = 1e+308: expected a number >= 0 and <= 60"

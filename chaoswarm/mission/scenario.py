@@ -9,6 +9,7 @@ of chaoswarm works in radians.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 import logging
@@ -327,9 +328,15 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     raise TypeError(f"unsupported annotation {tp!r} at {key}")
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    # get_type_hints evaluates every string annotation: most of a scenario's load time.
+    return typing.get_type_hints(cls)
+
+
 def build_dataclass(cls: type, table: dict[str, Any], prefix: str) -> Any:
     """Build the frozen dataclass ``cls`` from a TOML table, rejecting unknown keys."""
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     names = {f.name for f in fields(cls) if f.init}
     for k in table:
         if k not in names:
