@@ -240,3 +240,15 @@ def test_limits_for_the_command_line() -> None:
     with pytest.raises(ScenarioError) as e:
         limits.check_range("--wind-mps", 1e308, 0.0, limits.MAX_WIND_MPS)
     assert str(e.value) == "--wind-mps = 1e+308: expected a number >= 0 and <= 60"
+
+
+def test_gust_after_the_end_is_said_once(caplog: pytest.LogCaptureFixture) -> None:
+    over = {"wind.model": "gust", "wind.gust_start_s": 100.0}
+    with caplog.at_level("WARNING"):
+        load_scenario(SCEN / "sitl_wind.toml", over)
+    (rec,) = caplog.records
+    assert "wind.gust_start_s = 100" in rec.getMessage()
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        load_scenario(SCEN / "sitl_wind.toml", {"wind.model": "gust", "wind.gust_start_s": 5.0})
+    assert not caplog.records

@@ -573,6 +573,7 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
     )
     _check_engine(scenario.engine)
     _check_faults(scenario)
+    _check_wind(scenario)
     check_plant(scenario, scenario.mission.plant)
     check_resources(scenario)
     return scenario
@@ -658,6 +659,18 @@ def _check_faults(scenario: Scenario) -> None:
                 t,
                 end,
             )
+
+
+def _check_wind(scenario: Scenario) -> None:
+    """Say so (one line) when a gust is scheduled after the mission's end: legal, but it never blows."""
+    wc, end = scenario.wind, scenario.mission.duration_s
+    if wc.model is WindModel.GUST and wc.gust_start_s >= end:
+        log.warning(
+            "%s: wind.gust_start_s = %g is not before the mission's end (%g s): the gust never blows",
+            scenario.source or scenario.name,
+            wc.gust_start_s,
+            end,
+        )
 
 
 def check_plant(scenario: Scenario, plant: PlantKind) -> None:
