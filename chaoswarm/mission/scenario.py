@@ -135,7 +135,7 @@ class MissionConfig:
     trajectory_every: int = 10  #: keep one truth sample every this many ticks for plots
 
     def __post_init__(self) -> None:
-        _positive("duration_s", self.duration_s, L.MAX_DURATION_S)
+        _finite("duration_s", self.duration_s, lo=L.MIN_TICK_S, hi=L.MAX_DURATION_S)
         _finite("tick_s", self.tick_s, lo=L.MIN_TICK_S, hi=min(L.MAX_TICK_S, self.duration_s))
         ticks = self.duration_s / self.tick_s
         # A tick that does not divide the duration would silently fly round(ticks) ticks,
