@@ -252,3 +252,10 @@ def test_gust_after_the_end_is_said_once(caplog: pytest.LogCaptureFixture) -> No
     with caplog.at_level("WARNING"):
         load_scenario(SCEN / "sitl_wind.toml", {"wind.model": "gust", "wind.gust_start_s": 5.0})
     assert not caplog.records
+
+
+def test_impossible_clearance_names_the_clearance() -> None:
+    s = load_scenario(SCEN / "paper.toml", {"territory.random_obstacles.clearance_m": 10_000.0})
+    with pytest.raises(ScenarioError) as e:
+        prepare(s)
+    assert "territory.random_obstacles.clearance_m = 10000.0" in str(e.value)

@@ -97,6 +97,12 @@ def draw_obstacles(
     """
     poly = territory.polygon
     x0, y0, x1, y1 = territory.bounds_m
+    if poly.buffer(-spec.clearance_m).is_empty:  # not even a point keeps that gap
+        raise ScenarioError(
+            "territory.random_obstacles.clearance_m",
+            spec.clearance_m,
+            "a gap that leaves room inside the territory",
+        )
     for _ in range(50):
         density = rng.uniform(*spec.density)
         shares = rng.dirichlet(np.full(spec.count, 2.0))
