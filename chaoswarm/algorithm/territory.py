@@ -93,12 +93,6 @@ class Territory:
                 raise ScenarioError(
                     f"territory.obstacles[{i}].center_m", c.tolist(), "a point inside the territory"
                 )
-            if Point(c).buffer(r).contains(self.polygon):
-                raise ScenarioError(
-                    f"territory.obstacles[{i}].radius_m",
-                    float(r),
-                    "a radius that leaves part of the territory free (this disc covers it all)",
-                )
 
     @property
     def area_m2(self) -> float:
@@ -184,6 +178,14 @@ class CoverageGrid:
         self.free: NDArray[np.bool_] = territory.free_xy(self.centers_x, self.centers_y)
         self.n_free = int(self.free.sum())
         if self.n_free == 0:
+            ob = territory.obstacles
+            for i, (c, r) in enumerate(zip(ob.center_m, ob.radius_m, strict=True)):
+                if Point(c).buffer(r).contains(territory.polygon):
+                    raise ScenarioError(
+                        f"territory.obstacles[{i}].radius_m",
+                        float(r),
+                        "a radius that leaves part of the territory free (this disc covers it all)",
+                    )
             inside = shapely.contains_xy(territory.polygon, self.centers_x, self.centers_y)
             if inside.any():  # the cell centres in Ω all fall in obstacles
                 raise ScenarioError(
