@@ -245,3 +245,50 @@ def test_grid_estimate_is_stated_in_the_message(
     assert main(["run", str(path)]) == 2
     err = capsys.readouterr().err
     assert "would need" in err and "GiB" in err and "at most 4 GiB" in err, err
+
+
+def test_flight_test_bounds_and_physics_tick_are_checked_before_any_work(tmp_path) -> None:
+    """Bounds at the argument, and the physics rate rule at load (before the plant starts)."""
+    import subprocess
+    import sys
+
+    for args in (
+        ["flight-test", "x500", "--wind-mps", "1e308"],
+        ["flight-test", "x500", "--duration-s", "1e9"],
+        ["flight-test", "x500", "--wind-from-deg", "1e5"],
+    ):
+        p = subprocess.run(
+            [sys.executable, "-m", "chaoswarm", *args], capture_output=True, text=True, timeout=60
+        )
+        assert p.returncode == 2, (args, p.stderr)
+        assert len(p.stderr.strip().splitlines()) == 1 and "expected a number <=" in p.stderr
+    scn = tmp_path / "tick.toml"
+    scn.write_text(
+        'name = "t"\n[territory]\nouter = [[0, 0], [500, 0], [500, 500], [0, 500]]\n'
+        "[mission]\nduration_s = 10\ntick_s = 0.001\n"
+        '[[fleet]]\nmodel = "matrice300"\ncount = 2\ncruise_speed_mps = 10\n'
+        "scan_width_m = 40\nbattery_wh = 500\n"
+    )
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "chaoswarm",
+            "run",
+            str(scn),
+            "--plant",
+            "physics",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [
+        f"chaoswarm: {scn}: mission.tick_s = 0.001: expected a whole number of physics steps "
+        "of 1/240 s on the physics plant (physics.physics_hz = 240)"
+    ]
+    assert not out.exists()

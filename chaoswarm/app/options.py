@@ -39,8 +39,10 @@ def _int(s: str, lo: int) -> int:
     return v
 
 
-def finite_float(lo: float | None = None, *, above: bool = False) -> Callable[[str], float]:
-    """argparse type: a finite number, optionally >= ``lo`` (> ``lo`` with ``above``)."""
+def finite_float(
+    lo: float | None = None, hi: float | None = None, *, above: bool = False
+) -> Callable[[str], float]:
+    """argparse type: a finite number, optionally >= ``lo`` (> ``lo`` with ``above``), <= ``hi``."""
 
     def parse(s: str) -> float:
         try:
@@ -53,6 +55,8 @@ def finite_float(lo: float | None = None, *, above: bool = False) -> Callable[[s
             raise argparse.ArgumentTypeError(
                 f"{v:g}: expected a number {'>' if above else '>='} {lo:g}"
             )
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"{v:g}: expected a number <= {hi:g}")
         return v
 
     return parse

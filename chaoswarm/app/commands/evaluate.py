@@ -61,12 +61,13 @@ def add_experiment(p: argparse.ArgumentParser) -> None:
 def handle_experiment(args: argparse.Namespace) -> int:
     """``chaoswarm experiment``: the paper's paired N-trial evaluation."""
     from chaoswarm.evaluation.experiment import render_report, run_experiment
-    from chaoswarm.mission.scenario import PlantKind, load_scenario
+    from chaoswarm.mission.scenario import PlantKind, check_plant, load_scenario
 
     out = check_out(Path(args.out), "experiment")
     modes = parse_modes(args.modes)
     plant = enum_value(PlantKind, args.plant, "--plant") if args.plant else None
     scenario = load_scenario(args.scenario)
+    check_plant(scenario, plant or scenario.mission.plant)
     rep = run_experiment(
         scenario,
         trials=args.trials,
@@ -95,11 +96,12 @@ def add_compare(p: argparse.ArgumentParser) -> None:
 def handle_compare(args: argparse.Namespace) -> int:
     """``chaoswarm compare``: the same trials on the grid and the physics plant."""
     from chaoswarm.evaluation.compare import render_compare, run_compare
-    from chaoswarm.mission.scenario import load_scenario
+    from chaoswarm.mission.scenario import PlantKind, check_plant, load_scenario
 
     out = check_out(Path(args.out), "compare")
     modes = parse_modes(args.modes)
     scenario = load_scenario(args.scenario)
+    check_plant(scenario, PlantKind.PHYSICS)  # compare always flies the physics plant too
     rep = run_compare(
         scenario,
         trials=args.trials,

@@ -15,6 +15,7 @@ from typing import Any
 
 from chaoswarm.app.options import finite_float
 from chaoswarm.app.outdir import check_out, refuse_finished
+from chaoswarm.core import limits
 from chaoswarm.core.errors import ChaoswarmError
 
 
@@ -25,9 +26,15 @@ def add_airframe(p: argparse.ArgumentParser) -> None:
 
 def add_flight_test(p: argparse.ArgumentParser) -> None:
     p.add_argument("model")
-    p.add_argument("--wind-mps", type=finite_float(0.0), default=0.0)
-    p.add_argument("--wind-from-deg", type=finite_float(), default=0.0)
-    p.add_argument("--duration-s", type=finite_float(0.0), default=None)
+    p.add_argument("--wind-mps", type=finite_float(0.0, limits.MAX_WIND_MPS), default=0.0)
+    p.add_argument(
+        "--wind-from-deg",
+        type=finite_float(-limits.MAX_ANGLE_DEG, limits.MAX_ANGLE_DEG),
+        default=0.0,
+    )
+    p.add_argument(
+        "--duration-s", type=finite_float(0.0, limits.MAX_FLIGHT_TEST_S, above=True), default=None
+    )
     p.add_argument("--out")
     p.add_argument("--json", action="store_true")
     p.add_argument("--force", action="store_true")

@@ -42,7 +42,7 @@ def handle_run(args: argparse.Namespace) -> int:
     from chaoswarm.core.files import write_json_atomic
     from chaoswarm.mission.draw import prepare
     from chaoswarm.mission.loop import run_mission
-    from chaoswarm.mission.scenario import Mode, PlantKind, load_scenario
+    from chaoswarm.mission.scenario import Mode, PlantKind, check_plant, load_scenario
 
     if args.out:
         out = check_out(Path(args.out), "run")
@@ -52,6 +52,7 @@ def handle_run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     mode = enum_value(Mode, args.mode, "--mode") if args.mode else scenario.mission.mode
     plant = enum_value(PlantKind, args.plant, "--plant") if args.plant else scenario.mission.plant
+    check_plant(scenario, plant)  # the physics plant's rate rules, before its start-up
     seed = scenario.seed if args.seed is None else args.seed
     setup = prepare(scenario, seed)  # validates the territory draw before anything is written
     if not args.out:
