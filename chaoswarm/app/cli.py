@@ -108,6 +108,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         _check_out(out, "result.json", args.force)
     else:
         out = _fresh_out(Path("runs") / f"{scenario.name}-{mode.value}-{plant.value}-seed{seed}")
+    from chaoswarm.app import replay_cmd
+
+    replay_cmd.check_targets(out, args.animate, args.rerun, args.force)
+    factory, recorders = replay_cmd.recording_factory(plant)
     show = sys.stderr.isatty() and not args.json and not args.quiet
     bar = _progress(show, f"{scenario.name} {mode.value}")
 
@@ -120,12 +124,31 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     try:
         result = run_mission(
-            scenario, mode=mode, seed=seed, plant=plant, setup=setup, on_tick=on_tick
+            scenario,
+            mode=mode,
+            seed=seed,
+            plant=plant,
+            setup=setup,
+            on_tick=on_tick,
+            plant_factory=factory,
         )
     finally:
         if bar is not None:
             bar.close()
-    write_json_atomic(out / "result.json", result.to_json(), overwrite=args.force)
+    doc = result.to_json()
+    geo = replay_cmd.geo_block(scenario)
+    if geo is not None:
+        doc["geo"] = geo
+    write_json_atomic(out / "result.json", doc, overwrite=args.force)
+    written = replay_cmd.write_run_outputs(
+        out,
+        result,
+        recorders[0],
+        setup,
+        animate=args.animate,
+        rerun=args.rerun,
+        overwrite=args.force,
+    )
     if not args.no_plots:
         from chaoswarm.app.plots import save_mission_plots
 
@@ -162,6 +185,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             if k in result.extra:
                 print(f"  {k} {result.extra[k]:.4g}")
         print(f"  wrote {out}/result.json and plots ({result.wall_time_s:.2f} s)")
+        for line in written:
+            print(f"  {line}")
     return 0
 
 
@@ -256,9 +281,19 @@ EXTRA_COMMANDS: dict[
 ] = {}
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("chaoswarm")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="chaoswarm", description="Terrain-aware adaptive chaotic UAV-swarm coverage.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress details to stderr")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("run", help="fly one mission and write result.json and plots")
@@ -271,6 +306,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true", help="overwrite a finished result in --out")
     r.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    r.add_argument(
+        "--animate",
+        nargs="?",
+        const="mp4",
+        choices=("mp4", "gif"),
+        help="also write replay.mp4 (default) or replay.gif",
+    )
+    r.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording (extra [viz])")
     r.set_defaults(func=cmd_run)
 
     a = sub.add_parser(
@@ -309,6 +352,7 @@ def _register_extra() -> None:
         "chaoswarm.evaluation.ga",
         "chaoswarm.evaluation.compare",
         "chaoswarm.evaluation.sweep",
+        "chaoswarm.app.replay_cmd",
     ):
         try:
             __import__(mod)

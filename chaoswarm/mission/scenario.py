@@ -80,9 +80,17 @@ class TerritoryConfig:
     cell_size_m: float = 10.0
     obstacles: tuple[ObstacleSpec, ...] = ()
     random_obstacles: RandomObstacles | None = None
+    #: GeoJSON file the polygon came from (relative to the scenario; chaoswarm.mission.geo)
+    geojson: str | None = None
+    #: (lat, lon) of the local frame's (0, 0), degrees; places the territory on the globe
+    origin_lat_lon: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         _positive("cell_size_m", self.cell_size_m)
+        if self.origin_lat_lon is not None:
+            from chaoswarm.mission.geo import check_lat_lon
+
+            check_lat_lon("origin_lat_lon", list(self.origin_lat_lon))
         if len(self.outer) < 3:
             raise ScenarioError(
                 "outer", [list(p) for p in self.outer], "at least 3 [x, y] points in metres"
@@ -198,6 +206,9 @@ class Scenario:
         d = _jsonable(self)
         d.pop("source", None)
         d["params"] = self.params.to_json()
+        for k in ("geojson", "origin_lat_lon"):  # absent when unset: metric fingerprints unchanged
+            if d["territory"][k] is None:
+                del d["territory"][k]
         return d
 
     def fingerprint(self) -> str:
@@ -416,6 +427,12 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
         raise ScenarioError("description", description, "a string")
     if "territory" not in raw:
         raise ScenarioError("territory", None, "a [territory] table (required)")
+    from chaoswarm.mission.geo import resolve_geo_tables
+
+    geo_territory, geo_mission = resolve_geo_tables(
+        raw["territory"], raw.get("mission", {}), source
+    )
+    raw = {**raw, "territory": geo_territory, "mission": geo_mission}
     territory = _coerce(TerritoryConfig, raw["territory"], "territory")
     fleet_raw = raw.get("fleet")
     if not isinstance(fleet_raw, list) or not fleet_raw:
