@@ -10,6 +10,7 @@ does, and :func:`save_series` / :func:`load_series` write and read ``series.npz`
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,8 +36,18 @@ class SeriesRecorder:
     attitude: list[NDArray[np.float64]] = field(default_factory=list)
 
     def _record(self, obs: Observation) -> None:
-        self.obs.append(obs)
-        self.truths.append(self.inner.truth())
+        # Copies: a plant may hand out views of buffers it reuses on the next tick.
+        self.obs.append(
+            dataclasses.replace(
+                obs,
+                **{
+                    k: np.array(getattr(obs, k))
+                    for k in ("pos_m", "heading_rad", "active", "reporting", "energy_wh")
+                },
+            )
+        )
+        t = self.inner.truth()
+        self.truths.append(Truth(np.array(t.pos_m), np.array(t.vel_mps), np.array(t.active)))
         # The physics plant's body attitude; reading it never changes the physics
         # (sim3d.multirotor.Swarm.state). Grid plants have none.
         swarm = getattr(self.inner, "_swarm", None)
