@@ -45,7 +45,7 @@ def main(names: list[str]) -> None:
             size = os.path.getsize(st.path) / 1e6
             print(
                 f"  {fmt}: {st.frames} frames, {st.video_s:.1f} s of video (x{st.speedup:.0f}), "
-                f"rendered in {st.wall_s:.1f} s, {size:.2f} MB",
+                f"rendered in {st.wall_s:.1f} s wall, {st.cpu_s:.1f} s CPU, {size:.2f} MB",
                 flush=True,
             )
         try:

@@ -152,11 +152,13 @@ def test_run_refuses_an_existing_animation_before_flying(
 
 
 def test_a_60_s_mission_renders_within_15_s(tmp_path: Path) -> None:
+    """The bound is on CPU seconds (this process and its ffmpeg): on a machine shared with
+    other jobs the wall time measures the neighbours too (docs/benchmarks.md has both)."""
     sc = short(ROOT / "scenarios" / "paper.toml", 60.0)
     result, rec, setup = fly_recorded(sc)
     st = render(build_series(result, rec, setup, None), tmp_path / "replay.mp4")
     assert st.video_s == pytest.approx(15.0, abs=0.1) and st.speedup == 4.0
-    assert st.wall_s <= 15.0, f"render took {st.wall_s:.1f} s"
+    assert st.cpu_s <= 15.0, f"render took {st.cpu_s:.1f} CPU s ({st.wall_s:.1f} s wall)"
 
 
 def test_a_30_min_mission_is_compressed_to_60_s_of_video() -> None:

@@ -93,7 +93,7 @@ def _check_out(out: Path, marker: str, force: bool) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from chaoswarm.core.files import write_json_atomic
+    from chaoswarm.app import replay_cmd  # series.npz, maps, --animate, --rerun
     from chaoswarm.mission.draw import prepare
     from chaoswarm.mission.loop import run_mission
     from chaoswarm.mission.scenario import Mode, PlantKind, load_scenario
@@ -108,10 +108,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         _check_out(out, "result.json", args.force)
     else:
         out = _fresh_out(Path("runs") / f"{scenario.name}-{mode.value}-{plant.value}-seed{seed}")
-    from chaoswarm.app import replay_cmd
-
-    replay_cmd.check_targets(out, args.animate, args.rerun, args.force)
-    factory, recorders = replay_cmd.recording_factory(plant)
+    factory, recorders = replay_cmd.prepare_run(out, plant, args)
     show = sys.stderr.isatty() and not args.json and not args.quiet
     bar = _progress(show, f"{scenario.name} {mode.value}")
 
@@ -135,20 +132,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    doc = result.to_json()
-    geo = replay_cmd.geo_block(scenario)
-    if geo is not None:
-        doc["geo"] = geo
-    write_json_atomic(out / "result.json", doc, overwrite=args.force)
-    written = replay_cmd.write_run_outputs(
-        out,
-        result,
-        recorders[0],
-        setup,
-        animate=args.animate,
-        rerun=args.rerun,
-        overwrite=args.force,
-    )
+    written = replay_cmd.write_run(out, result, recorders[0], setup, args)
     if not args.no_plots:
         from chaoswarm.app.plots import save_mission_plots
 

@@ -74,6 +74,28 @@ def check_targets(
     return anim, rrd
 
 
+def prepare_run(out: Path, plant: Any, args: argparse.Namespace) -> tuple[Any, list[Any]]:
+    """Check ``run``'s extra targets before flying; the recording plant factory and its recorders."""
+    check_targets(out, args.animate, args.rerun, args.force)
+    return recording_factory(plant)
+
+
+def write_run(
+    out: Path, result: Any, recorder: Any, setup: Any, args: argparse.Namespace
+) -> list[str]:
+    """result.json (with the ``geo`` block) and everything :func:`write_run_outputs` writes."""
+    from chaoswarm.core.files import write_json_atomic
+
+    doc = result.to_json()
+    geo = geo_block(setup.scenario)
+    if geo is not None:
+        doc["geo"] = geo
+    write_json_atomic(out / "result.json", doc, overwrite=args.force)
+    return write_run_outputs(
+        out, result, recorder, setup, animate=args.animate, rerun=args.rerun, overwrite=args.force
+    )
+
+
 def write_run_outputs(
     out: Path,
     result: Any,
@@ -168,7 +190,9 @@ __all__ = [
     "check_targets",
     "cmd_replay",
     "geo_block",
+    "prepare_run",
     "recording_factory",
     "require_rerun",
+    "write_run",
     "write_run_outputs",
 ]

@@ -61,98 +61,81 @@ def log_run(s: RunSeries, path: Path, *, overwrite: bool = False) -> Path:
 
 
 def _log(rr, rec, s: RunSeries) -> None:
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north, z up
-    rec.log(
-        "world/territory",
-        rr.LineStrips3D(
-            [np.column_stack([r, np.zeros(len(r))]) for r in s.rings()], colors=[[0, 0, 0]]
-        ),
-        static=True,
-    )
+    times = [rr.TimeColumn("mission", duration=s.t_s)]
+    _log_map(rr, rec, s)
+    _log_coverage(rr, rec, s)
+    _log_drones(rr, rec, s, times)
+    _log_series(rr, rec, s, times)
+
+
+def _log_map(rr, rec, s: RunSeries) -> None:
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, z up
+    strips = [np.column_stack([r, np.zeros(len(r))]) for r in s.rings()]
+    rec.log("world/territory", rr.LineStrips3D(strips, colors=[[0, 0, 0]]), static=True)
     if len(s.obstacles):
-        h = OBSTACLE_HEIGHT_M
-        rec.log(
-            "world/obstacles",
-            rr.Cylinders3D(
-                lengths=np.full(len(s.obstacles), h),
-                radii=s.obstacles[:, 2],
-                centers=np.column_stack([s.obstacles[:, :2], np.full(len(s.obstacles), h / 2)]),
-                colors=[[138, 109, 75]],
-                fill_mode="solid",
-            ),
-            static=True,
+        h, m = OBSTACLE_HEIGHT_M, len(s.obstacles)
+        cylinders = rr.Cylinders3D(
+            lengths=np.full(m, h),
+            radii=s.obstacles[:, 2],
+            centers=np.column_stack([s.obstacles[:, :2], np.full(m, h / 2)]),
+            colors=[[138, 109, 75]],
+            fill_mode="solid",
         )
-    t = s.t_s
-    times = [rr.TimeColumn("mission", duration=t)]
-    # the coverage grid, a textured quad on the ground
+        rec.log("world/obstacles", cylinders, static=True)
+
+
+def _log_coverage(rr, rec, s: RunSeries) -> None:
+    """The coverage grid as a texture on a ground quad, at most COVERAGE_FRAMES updates."""
     ny, nx = s.free.shape
     x0, y0 = s.grid_origin_m
     x1, y1 = x0 + nx * s.cell_size_m, y0 + ny * s.cell_size_m
     quad = dict(
         vertex_positions=[[x0, y1, 0.0], [x1, y1, 0.0], [x1, y0, 0.0], [x0, y0, 0.0]],
         triangle_indices=[[0, 1, 2], [0, 2, 3]],
-        vertex_texcoords=[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+        vertex_texcoords=[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],  # (0, 0): north-west
     )
     for k in np.unique(np.linspace(0, s.n_ticks - 1, COVERAGE_FRAMES).round().astype(int)):
-        rec.set_time("mission", duration=float(t[k]))
+        rec.set_time("mission", duration=float(s.t_s[k]))
         rec.log("world/coverage", rr.Mesh3D(albedo_texture=_coverage_rgb(s, k), **quad))
     rec.reset_time()
-    # drones: pose, body, tracks
-    n = s.n_drones
-    colors = np.array(
-        [
-            [31, 119, 180],
-            [255, 127, 14],
-            [44, 160, 44],
-            [214, 39, 40],
-            [148, 103, 189],
-            [140, 86, 75],
-            [227, 119, 194],
-            [127, 127, 127],
-            [188, 189, 34],
-            [23, 190, 207],
-        ]
-    )[np.arange(n) % 10]
-    for i in range(n):
+
+
+def _log_drones(rr, rec, s: RunSeries, times: list) -> None:
+    """Pose per tick, a body box, and the true (and reported) track of every drone."""
+    for i in range(s.n_drones):
+        color = _COLORS[i % len(_COLORS)]
         base = f"world/drones/{i}"
-        cols = {"translation": s.pos_true[:, i].astype(np.float64)}
         if s.attitude_xyzw is not None:
-            cols["quaternion"] = s.attitude_xyzw[:, i].astype(np.float64)
+            quat = s.attitude_xyzw[:, i].astype(np.float64)
         else:  # the grid plant has no attitude: yaw along the ground track
             half = 0.5 * s.heading_rad[:, i].astype(np.float64)
-            z = np.zeros_like(half)
-            cols["quaternion"] = np.column_stack([z, z, np.sin(half), np.cos(half)])
-        rec.send_columns(base, indexes=times, columns=rr.Transform3D.columns(**cols))
-        rec.log(
-            f"{base}/body",
-            rr.Boxes3D(half_sizes=[[0.7, 0.7, 0.2]], colors=[colors[i]], fill_mode="solid"),
-            static=True,
+            zero = np.zeros_like(half)
+            quat = np.column_stack([zero, zero, np.sin(half), np.cos(half)])
+        pose = rr.Transform3D.columns(
+            translation=s.pos_true[:, i].astype(np.float64), quaternion=quat
         )
-        rec.log(
-            f"world/tracks/{i}/true",
-            rr.LineStrips3D([s.pos_true[:, i]], colors=[colors[i]], radii=[0.4]),
-            static=True,
-        )
+        rec.send_columns(base, indexes=times, columns=pose)
+        body = rr.Boxes3D(half_sizes=[[0.7, 0.7, 0.2]], colors=[color], fill_mode="solid")
+        rec.log(f"{base}/body", body, static=True)
+        track = rr.LineStrips3D([s.pos_true[:, i]], colors=[color], radii=[0.4])
+        rec.log(f"world/tracks/{i}/true", track, static=True)
         if s.pos_reported is not None:
             rep = np.column_stack([s.pos_reported[:, i], s.pos_true[:, i, 2]])
-            rec.log(
-                f"world/tracks/{i}/reported",
-                rr.LineStrips3D([rep], colors=[colors[i] // 2], radii=[0.2]),
-                static=True,
-            )
+            track = rr.LineStrips3D([rep], colors=[[c // 2 for c in color]], radii=[0.2])
+            rec.log(f"world/tracks/{i}/reported", track, static=True)
+
+
+def _log_series(rr, rec, s: RunSeries, times: list) -> None:
+    """The wind at every drone (4 m of arrow per m/s) and the scalar metrics."""
+    t, n = s.t_s, s.n_drones
     if s.wind_true is not None:
-        # one arrow per drone per tick: the mean wind, 4 m of arrow per m/s
-        vec = np.repeat(
-            np.column_stack([s.wind_true, np.zeros(len(t))])[:, None, :] * 4.0, n, axis=1
+        vec = np.column_stack([s.wind_true, np.zeros(len(t))])[:, None, :] * 4.0
+        arrows = rr.Arrows3D.columns(
+            origins=s.pos_true.reshape(-1, 3).astype(np.float64),
+            vectors=np.repeat(vec, n, axis=1).reshape(-1, 3),
         )
-        rec.send_columns(
-            "world/wind",
-            indexes=times,
-            columns=rr.Arrows3D.columns(
-                origins=s.pos_true.reshape(-1, 3).astype(np.float64), vectors=vec.reshape(-1, 3)
-            ).partition(np.full(len(t), n)),
-        )
-    scalars = {"coverage": s.coverage, "energy_wh": s.energy_wh.sum(axis=1).astype(np.float64)}
+        rec.send_columns("world/wind", indexes=times, columns=arrows.partition(np.full(len(t), n)))
+    scalars = {"coverage": s.coverage, "energy_wh": s.energy_wh.sum(axis=1)}
     if s.true_coverage is not None:
         scalars["true_coverage"] = s.true_coverage
     if s.wind_true is not None and s.wind_est is not None:
@@ -166,6 +149,20 @@ def _log(rr, rec, s: RunSeries) -> None:
             indexes=[rr.TimeColumn("mission", duration=t[: len(v)])],
             columns=rr.Scalars.columns(scalars=v),
         )
+
+
+_COLORS = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+    [188, 189, 34],
+    [23, 190, 207],
+]  # fmt: skip  (matplotlib's tab10, as in the animation)
 
 
 __all__ = ["COVERAGE_FRAMES", "log_run"]

@@ -179,33 +179,13 @@ def _signed_area(xy: NDArray[np.float64]) -> float:
     return 0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]))
 
 
-def load_geojson_territory(
-    path: str | Path, origin_lat_lon: tuple[float, float] | None = None
-) -> GeoTerritory:
-    """Read, validate and project a GeoJSON territory.
-
-    Parameters
-    ----------
-    path
-        The GeoJSON file: one Polygon (or a MultiPolygon of one part) and Point obstacles
-        with ``radius_m``; the polygon's ``launch_lat_lon`` property, if any, is the launch.
-    origin_lat_lon
-        Centre of the local frame, degrees; default: the centroid of the outer ring.
-
-    Raises
-    ------
-    ScenarioError
-        Unreadable file, wrong types, an open ring, coordinates outside ±90°/±180°, a
-        self-intersecting polygon, an area wider than 50 km, a Point without ``radius_m``.
-        A ring with the wrong winding is accepted, reversed, and said in ``notes``.
-    """
-    import shapely
-    from shapely.geometry import Polygon
-    from shapely.validation import explain_validity
-
-    polys: list[tuple[str, list[Any], dict[str, Any]]] = []
+def _split(
+    doc: Any,
+) -> tuple[tuple[str, Any, dict[str, Any]], list[tuple[str, tuple[float, float], dict[str, Any]]]]:
+    """The one polygon (where, rings, properties) and the points (where, (lon, lat), properties)."""
+    polys: list[tuple[str, Any, dict[str, Any]]] = []
     points: list[tuple[str, tuple[float, float], dict[str, Any]]] = []
-    for where, geom, props in _features(_load(Path(path))):
+    for where, geom, props in _features(doc):
         if not isinstance(geom, dict):
             raise ScenarioError(f"{KEY}:{where}.geometry", geom, "a Polygon, MultiPolygon or Point")
         if not isinstance(props, dict):
@@ -232,7 +212,16 @@ def load_geojson_territory(
         raise ScenarioError(
             KEY, f"{len(polys)} polygons", "exactly one Polygon or one-part MultiPolygon feature"
         )
-    where, rings_raw, props = polys[0]
+    return polys[0], points
+
+
+def _polygon_rings(
+    where: str, rings_raw: Any, path: Path
+) -> tuple[list[NDArray[np.float64]], list[str]]:
+    """Validated lon/lat rings with the RFC 7946 winding, and notes on what was reversed."""
+    from shapely.geometry import Polygon
+    from shapely.validation import explain_validity
+
     if not isinstance(rings_raw, list) or not rings_raw:
         raise ScenarioError(f"{KEY}:{where}", rings_raw, "an array of linear rings (outer first)")
     rings = [_ring(f"{where}[{i}]", r) for i, r in enumerate(rings_raw)]
@@ -255,19 +244,19 @@ def load_geojson_territory(
             )
     for n in notes:
         log.warning("%s: %s", path, n)
-    geo_poly = Polygon(rings[0], rings[1:])
-    if not geo_poly.is_valid:
+    poly = Polygon(rings[0], rings[1:])
+    if not poly.is_valid:
         raise ScenarioError(
-            f"{KEY}:{where}",
-            str(Path(path)),
-            f"a simple, valid polygon ({explain_validity(geo_poly)})",
+            f"{KEY}:{where}", str(path), f"a simple, valid polygon ({explain_validity(poly)})"
         )
-    if origin_lat_lon is None:
-        c = geo_poly.exterior.centroid  # centroid of the outer ring, degrees: good enough < 50 km
-        origin_lat_lon = (round(c.y, 7), round(c.x, 7))
-    frame = LocalFrame(origin_lat_lon)
-    local = [np.column_stack(frame.to_local(r[:, 0], r[:, 1])) for r in rings]
-    hull = np.asarray(shapely.convex_hull(shapely.multipoints(local[0])).exterior.coords)
+    return rings, notes
+
+
+def _check_extent(where: str, outer_m: NDArray[np.float64]) -> None:
+    """Raise unless the longest vertex-to-vertex distance is within :data:`MAX_EXTENT_M`."""
+    import shapely
+
+    hull = np.asarray(shapely.convex_hull(shapely.multipoints(outer_m)).exterior.coords)
     diam = float(np.max(np.linalg.norm(hull[:, None, :] - hull[None, :, :], axis=2)))
     if diam > MAX_EXTENT_M:
         raise ScenarioError(
@@ -275,17 +264,54 @@ def load_geojson_territory(
             f"{diam / 1000:.1f} km across",
             f"a polygon at most {MAX_EXTENT_M / 1000:g} km across",
         )
-    obstacles = []
-    for pw, (lon, lat), pp in points:
-        r = pp.get("radius_m")
+
+
+def _obstacles(points: list, frame: LocalFrame) -> tuple[tuple[float, float, float], ...]:
+    out = []
+    for where, (lon, lat), props in points:
+        r = props.get("radius_m")
         if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(r) or r <= 0:
             raise ScenarioError(
-                f"{KEY}:{pw}.properties.radius_m",
+                f"{KEY}:{where}.properties.radius_m",
                 r,
                 "a number > 0 (a Point is a circular obstacle)",
             )
         x, y = frame.to_local(np.array([lon]), np.array([lat]))
-        obstacles.append((float(x[0]), float(y[0]), float(r)))
+        out.append((float(x[0]), float(y[0]), float(r)))
+    return tuple(out)
+
+
+def load_geojson_territory(
+    path: str | Path, origin_lat_lon: tuple[float, float] | None = None
+) -> GeoTerritory:
+    """Read, validate and project a GeoJSON territory.
+
+    Parameters
+    ----------
+    path
+        The GeoJSON file: one Polygon (or a MultiPolygon of one part) and Point obstacles
+        with ``radius_m``; the polygon's ``launch_lat_lon`` property, if any, is the launch.
+    origin_lat_lon
+        Centre of the local frame, degrees; default: the centroid of the outer ring.
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable file, wrong types, an open ring, coordinates outside ±90°/±180°, a
+        self-intersecting polygon, an area wider than 50 km, a Point without ``radius_m``.
+        A ring with the wrong winding is accepted, reversed, and said in ``notes``.
+    """
+    from shapely.geometry import Polygon
+
+    path = Path(path)
+    (where, rings_raw, props), points = _split(_load(path))
+    rings, notes = _polygon_rings(where, rings_raw, path)
+    if origin_lat_lon is None:
+        c = Polygon(rings[0]).centroid  # of the outer ring, in degrees: good enough < 50 km
+        origin_lat_lon = (round(c.y, 7), round(c.x, 7))
+    frame = LocalFrame(origin_lat_lon)
+    local = [np.column_stack(frame.to_local(r[:, 0], r[:, 1])) for r in rings]
+    _check_extent(where, local[0])
     launch = None
     if "launch_lat_lon" in props:
         lat, lon = check_lat_lon(
@@ -300,7 +326,7 @@ def load_geojson_territory(
     return GeoTerritory(
         outer_m=as_ring(local[0]),
         holes_m=tuple(as_ring(h) for h in local[1:]),
-        obstacles_m=tuple(obstacles),
+        obstacles_m=_obstacles(points, frame),
         launch_m=launch,
         origin_lat_lon=frame.origin_lat_lon,
         notes=tuple(notes),
