@@ -196,3 +196,23 @@ def test_physics_run_keeps_reported_tracks_attitude_and_wind(tmp_path: Path) -> 
 def test_version_comes_from_the_installed_metadata(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"chaoswarm {version('chaoswarm')}"
+
+
+def test_origin_lat_lon_puts_a_metric_run_on_the_map(tmp_path: Path) -> None:
+    text = (ROOT / "scenarios" / "paper_fixed_obstacles.toml").read_text()
+    text = text.replace("[territory]", "[territory]\norigin_lat_lon = [-33.86, 151.21]", 1)
+    text = text.replace("duration_s = 60.0", "duration_s = 3.0")
+    (tmp_path / "s.toml").write_text(text)
+    assert (
+        main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "r"), "--no-plots", "-q"])
+        == 0
+    )
+    res = json.loads((tmp_path / "r" / "result.json").read_text())
+    assert res["geo"]["origin_lat_lon"] == [-33.86, 151.21] and "geojson" not in res["geo"]
+    tracks = json.loads((tmp_path / "r" / "tracks.geojson").read_text())
+    # the paper map spans (0..530, 0..400) m east and north of the origin
+    for f in tracks["features"]:
+        lon, lat = np.array(f["geometry"]["coordinates"]).T
+        assert np.all((lon >= 151.21) & (lon < 151.22)) and np.all(
+            (lat >= -33.86) & (lat < -33.855)
+        )
