@@ -83,7 +83,7 @@ def test_physics_series_adds_attitude_reported_tracks_wind_and_errors(tmp_path: 
     ents = _entities(tmp_path / "p.rrd")
     assert ents["/world/wind"][0] == T and "Arrows3D:vectors" in ents["/world/wind"][1]
     assert all(f"/world/tracks/{i}/reported" in ents for i in range(n))
-    for m in ("true_coverage", "wind_estimate_error_mps", "track_error_deg", "energy_wh"):
+    for m in ("true_coverage", "wind_estimate_mps", "wind_estimate_error_mps", "track_error_deg"):
         assert ents[f"/metrics/{m}"][0] == T
 
 

@@ -10,7 +10,8 @@ Entities (timeline ``mission``, seconds):
 * ``world/drones/<i>`` each drone's pose (position and, on the physics plant, attitude)
   with a body box under it, ``world/tracks/<i>`` its true track (and ``reported``),
   ``world/wind`` the mean wind at each drone (physics);
-* ``metrics/*`` scalars: coverage (claimed, true), energy, wind-estimate error, track error.
+* ``metrics/*`` scalars: coverage (claimed, true), energy, wind (true, estimated, the
+  estimate's error), track error.
 
 Everything time-varying goes through ``send_columns``, one call per entity, so a 30 min
 mission logs in seconds.
@@ -139,6 +140,8 @@ def _log_series(rr, rec, s: RunSeries, times: list) -> None:
     if s.true_coverage is not None:
         scalars["true_coverage"] = s.true_coverage
     if s.wind_true is not None and s.wind_est is not None:
+        scalars["wind_true_mps"] = np.linalg.norm(s.wind_true, axis=1)
+        scalars["wind_estimate_mps"] = np.linalg.norm(s.wind_est, axis=1)
         scalars["wind_estimate_error_mps"] = np.linalg.norm(s.wind_est - s.wind_true, axis=1)
     if s.track_error_deg is not None:
         scalars["track_error_deg"] = s.track_error_deg
