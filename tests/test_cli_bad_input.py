@@ -146,7 +146,7 @@ CASES = {
         lambda: "x = " + "[" * 20_000 + "]" * 20_000 + "\n" + _ok(),
         "toml",
     ),
-    "name_with_separator": (lambda: _ok().replace('name = "t"', 'name = "../../etc"'), "name"),
+    "name_too_long": (lambda: _ok().replace('name = "t"', 'name = "' + "x" * 101 + '"'), "name"),
 }
 
 

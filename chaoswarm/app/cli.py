@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NoReturn
 
-from chaoswarm.app.commands import evaluate, physics, run
+from chaoswarm.app.commands import evaluate, physics, replay, run
 from chaoswarm.core.errors import ChaoswarmError, ScenarioError
 
 log = logging.getLogger("chaoswarm")
@@ -89,13 +89,29 @@ COMMANDS: tuple[Command, ...] = (
         physics.add_flight_test,
         physics.handle_flight_test,
     ),
+    Command(
+        "replay",
+        "render a saved run again: --animate (mp4/gif) and/or --rerun FILE.rrd",
+        replay.add_replay,
+        replay.handle_replay,
+    ),
 )
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("chaoswarm")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every command in :data:`COMMANDS`."""
     p = _Parser(prog="chaoswarm", description="Terrain-aware adaptive chaotic UAV-swarm coverage.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress details to stderr")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for c in COMMANDS:
         sp = sub.add_parser(c.name, help=c.help)

@@ -88,9 +88,17 @@ class TerritoryConfig:
     cell_size_m: float = 10.0
     obstacles: tuple[ObstacleSpec, ...] = ()
     random_obstacles: RandomObstacles | None = None
+    #: GeoJSON file the polygon came from (relative to the scenario; chaoswarm.mission.geo)
+    geojson: str | None = None
+    #: (lat, lon) of the local frame's (0, 0), degrees; places the territory on the globe
+    origin_lat_lon: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         _finite("cell_size_m", self.cell_size_m, lo=L.MIN_CELL_SIZE_M, hi=L.MAX_CELL_SIZE_M)
+        if self.origin_lat_lon is not None:
+            from chaoswarm.mission.geo import check_lat_lon
+
+            check_lat_lon("origin_lat_lon", list(self.origin_lat_lon))
         if len(self.outer) < 3:
             raise ScenarioError(
                 "outer", [list(p) for p in self.outer], "at least 3 [x, y] points in metres"
@@ -244,6 +252,9 @@ class Scenario:
         d = _jsonable(self)
         d.pop("source", None)
         d["params"] = self.params.to_json()
+        for k in ("geojson", "origin_lat_lon"):  # absent when unset: metric fingerprints unchanged
+            if d["territory"][k] is None:
+                del d["territory"][k]
         return d
 
     def fingerprint(self) -> str:
@@ -521,6 +532,12 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
         )
     if "territory" not in raw:
         raise ScenarioError("territory", None, "a [territory] table (required)")
+    from chaoswarm.mission.geo import resolve_geo_tables
+
+    geo_territory, geo_mission = resolve_geo_tables(
+        raw["territory"], raw.get("mission", {}), source
+    )
+    raw = {**raw, "territory": geo_territory, "mission": geo_mission}
     territory = _coerce(TerritoryConfig, raw["territory"], "territory")
     fleet_raw = raw.get("fleet")
     if not isinstance(fleet_raw, list) or not fleet_raw:
@@ -580,21 +597,10 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
 
 
 def _check_name(name: Any) -> None:
-    # The name becomes part of an output folder (runs/<name>-<mode>-...): no separators.
-    bad = (
-        not isinstance(name, str)
-        or not name
-        or len(name) > L.MAX_NAME_CHARS
-        or name.startswith(".")
-        or any(c in name for c in "/\\")
-        or not name.isprintable()
-    )
-    if bad:
+    # A label: the CLI turns it into a safe folder name under runs/ (chaoswarm.app.outdir).
+    if not isinstance(name, str) or not name.strip() or len(name) > L.MAX_NAME_CHARS:
         raise ScenarioError(
-            "name",
-            name,
-            f"a non-empty printable string of at most {L.MAX_NAME_CHARS} characters, "
-            "without '/' or a backslash and not starting with '.'",
+            "name", name, f"a non-empty string of at most {L.MAX_NAME_CHARS} characters"
         )
 
 

@@ -21,74 +21,25 @@ def add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="overwrite a finished result in --out")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--animate",
+        nargs="?",
+        const="mp4",
+        choices=("mp4", "gif"),
+        help="also write replay.mp4 (default) or replay.gif",
+    )
+    p.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording (extra [viz])")
 
 
-def add_analyze(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario")
-    p.add_argument("--json", action="store_true")
-
-
-def _progress(enabled: bool, desc: str):
-    """A tqdm bar on stderr when enabled, else None."""
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=0, desc=desc, unit="tick", leave=False, file=sys.stderr, dynamic_ncols=True)
-
-
-def handle_run(args: argparse.Namespace) -> int:
-    """``chaoswarm run``: fly one mission, write result.json and plots, print a summary."""
-    from chaoswarm.core.files import write_json_atomic
-    from chaoswarm.mission.draw import prepare
-    from chaoswarm.mission.loop import run_mission
-    from chaoswarm.mission.scenario import Mode, PlantKind, check_plant, load_scenario
-
-    if args.out:
-        out = check_out(Path(args.out), "run")
-        refuse_finished(out, "result.json", args.force)
-    else:
-        check_default_parent()
-    scenario = load_scenario(args.scenario)
-    mode = enum_value(Mode, args.mode, "--mode") if args.mode else scenario.mission.mode
-    plant = enum_value(PlantKind, args.plant, "--plant") if args.plant else scenario.mission.plant
-    check_plant(scenario, plant)  # the physics plant's rate rules, before its start-up
-    seed = scenario.seed if args.seed is None else args.seed
-    setup = prepare(scenario, seed)  # validates the territory draw before anything is written
-    if not args.out:
-        out = default_out(f"{scenario.name}-{mode.value}-{plant.value}-seed{seed}")
-    bar = _progress(show_progress(args), f"{scenario.name} {mode.value}")
-
-    def on_tick(k: int, n: int) -> None:
-        if bar is not None:
-            bar.total = n
-            bar.n = k
-            if k % 10 == 0 or k == n:
-                bar.refresh()
-
-    try:
-        result = run_mission(
-            scenario, mode=mode, seed=seed, plant=plant, setup=setup, on_tick=on_tick
-        )
-    finally:
-        if bar is not None:
-            bar.close()
-    write_json_atomic(out / "result.json", result.to_json(), overwrite=args.force)
-    if not args.no_plots:
-        from chaoswarm.app.plots import save_mission_plots
-
-        save_mission_plots(result, out, overwrite=True)
-        if result.true_visits is not None:  # a plant whose truth differs from its reports
-            from chaoswarm.app.physics_plots import save_physics_plots
-
-            save_physics_plots(result, out)
+def _print_summary(result, out: Path, seed: int, written: list[str], *, as_json: bool) -> None:
+    """The run's summary on stdout: one JSON line, or a few lines of text."""
     summary = result.summary()
     summary["out_dir"] = str(out)
-    if args.json:
+    if as_json:
         print(json.dumps(summary))
     else:
         print(
-            f"{scenario.name}: {result.mode} on the {result.plant} plant, seed {seed}, {result.duration_s:g} s"
+            f"{result.scenario}: {result.mode} on the {result.plant} plant, seed {seed}, {result.duration_s:g} s"
         )
         print(
             f"  coverage {100 * result.coverage:.2f}%   region coverage {100 * result.region_coverage:.2f}%"
@@ -110,6 +61,77 @@ def handle_run(args: argparse.Namespace) -> int:
             if k in result.extra:
                 print(f"  {k} {result.extra[k]:.4g}")
         print(f"  wrote {out}/result.json and plots ({result.wall_time_s:.2f} s)")
+        for line in written:
+            print(f"  {line}")
+
+
+def add_analyze(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario")
+    p.add_argument("--json", action="store_true")
+
+
+def _progress(enabled: bool, desc: str):
+    """A tqdm bar on stderr when enabled, else None."""
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=0, desc=desc, unit="tick", leave=False, file=sys.stderr, dynamic_ncols=True)
+
+
+def handle_run(args: argparse.Namespace) -> int:
+    """``chaoswarm run``: fly one mission, write result.json and plots, print a summary."""
+    from chaoswarm.app import replay_cmd  # series.npz, maps, --animate, --rerun
+    from chaoswarm.mission.draw import prepare
+    from chaoswarm.mission.loop import run_mission
+    from chaoswarm.mission.scenario import Mode, PlantKind, check_plant, load_scenario
+
+    if args.out:
+        out = check_out(Path(args.out), "run")
+        refuse_finished(out, "result.json", args.force)
+    else:
+        check_default_parent()
+    scenario = load_scenario(args.scenario)
+    mode = enum_value(Mode, args.mode, "--mode") if args.mode else scenario.mission.mode
+    plant = enum_value(PlantKind, args.plant, "--plant") if args.plant else scenario.mission.plant
+    check_plant(scenario, plant)  # the physics plant's rate rules, before its start-up
+    seed = scenario.seed if args.seed is None else args.seed
+    setup = prepare(scenario, seed)  # validates the territory draw before anything is written
+    if not args.out:
+        out = default_out(f"{scenario.name}-{mode.value}-{plant.value}-seed{seed}")
+    factory, recorders = replay_cmd.prepare_run(out, plant, args)
+    bar = _progress(show_progress(args), f"{scenario.name} {mode.value}")
+
+    def on_tick(k: int, n: int) -> None:
+        if bar is not None:
+            bar.total = n
+            bar.n = k
+            if k % 10 == 0 or k == n:
+                bar.refresh()
+
+    try:
+        result = run_mission(
+            scenario,
+            mode=mode,
+            seed=seed,
+            plant=plant,
+            setup=setup,
+            on_tick=on_tick,
+            plant_factory=factory,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    written = replay_cmd.write_run(out, result, recorders[0], setup, args)
+    if not args.no_plots:
+        from chaoswarm.app.plots import save_mission_plots
+
+        save_mission_plots(result, out, overwrite=True)
+        if result.true_visits is not None:  # a plant whose truth differs from its reports
+            from chaoswarm.app.physics_plots import save_physics_plots
+
+            save_physics_plots(result, out)
+    _print_summary(result, out, seed, written, as_json=args.json)
     return 0
 
 
