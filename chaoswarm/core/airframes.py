@@ -209,25 +209,8 @@ def parse_airframe(path: Path | str) -> Airframe:
         raise ScenarioError(
             "chaoswarm_airframe", None, "one <chaoswarm_airframe> element", file=file
         )
-    raw = {p.get("name"): p.get("value") for p in af.findall("param")}
-    v = {key: _positive(key, raw.get(key), file) for key in REQUIRED_PARAMS}
-
-    if v["powertrain_efficiency"] > 1.0:
-        raise ScenarioError(
-            "powertrain_efficiency", v["powertrain_efficiency"], "in (0, 1]", file=file
-        )
-    if v["max_tilt_deg"] >= 90.0:
-        raise ScenarioError("max_tilt_deg", v["max_tilt_deg"], "in (0, 90) degrees", file=file)
-    if v["min_rotor_speed_radps"] >= v["max_rotor_speed_radps"]:
-        raise ScenarioError(
-            "min_rotor_speed_radps",
-            v["min_rotor_speed_radps"],
-            f"below max_rotor_speed_radps ({v['max_rotor_speed_radps']:g})",
-            file=file,
-        )
-
+    v = _params(af, file)
     rotor_pos_m, rotor_spin = _rotors(af, file)
-
     arr_ro = lambda a: (a.setflags(write=False), a)[1]  # cached objects are shared
     frame = Airframe(
         name=root.get("name") or path.stem,
@@ -261,6 +244,26 @@ def parse_airframe(path: Path | str) -> Airframe:
             file=file,
         )
     return frame
+
+
+def _params(af: ET.Element, file: str) -> dict[str, float]:
+    """The ``<param>`` values of a ``<chaoswarm_airframe>``, each present, positive and in range."""
+    raw = {p.get("name"): p.get("value") for p in af.findall("param")}
+    v = {key: _positive(key, raw.get(key), file) for key in REQUIRED_PARAMS}
+    if v["powertrain_efficiency"] > 1.0:
+        raise ScenarioError(
+            "powertrain_efficiency", v["powertrain_efficiency"], "in (0, 1]", file=file
+        )
+    if v["max_tilt_deg"] >= 90.0:
+        raise ScenarioError("max_tilt_deg", v["max_tilt_deg"], "in (0, 90) degrees", file=file)
+    if v["min_rotor_speed_radps"] >= v["max_rotor_speed_radps"]:
+        raise ScenarioError(
+            "min_rotor_speed_radps",
+            v["min_rotor_speed_radps"],
+            f"below max_rotor_speed_radps ({v['max_rotor_speed_radps']:g})",
+            file=file,
+        )
+    return v
 
 
 def _number(key: str, raw: str | None, file: str) -> float:

@@ -512,6 +512,26 @@ def scenario_from_dict(raw: dict[str, Any], *, source: str | None = None) -> Sce
         raise (e.with_file(source) if source and not e.file else e) from None
 
 
+def _fleet_from(fleet_raw: Any) -> tuple[FleetConfig, ...]:
+    """The ``[[fleet]]`` groups, bounded in number and drones, of known airframes."""
+    if not isinstance(fleet_raw, list) or not fleet_raw:
+        raise ScenarioError("fleet", fleet_raw, "at least one [[fleet]] group with count >= 1")
+    if len(fleet_raw) > L.MAX_DRONES:
+        raise ScenarioError("fleet", f"{len(fleet_raw)} groups", f"at most {L.MAX_DRONES} groups")
+    fleet = tuple(_coerce(FleetConfig, g, f"fleet[{i}]") for i, g in enumerate(fleet_raw))
+    if sum(g.count for g in fleet) > L.MAX_DRONES:
+        raise ScenarioError(
+            "fleet", f"{sum(g.count for g in fleet)} drones", f"at most {L.MAX_DRONES} drones"
+        )
+    from chaoswarm.core.airframes import available_airframes
+
+    known = available_airframes()
+    for i, g in enumerate(fleet):
+        if g.model not in known:
+            raise ScenarioError(f"fleet[{i}].model", g.model, f"one of {', '.join(known)}")
+    return fleet
+
+
 def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
     from chaoswarm.algorithm.engine import EngineConstants  # the engine owns its constants
 
@@ -539,22 +559,7 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
     )
     raw = {**raw, "territory": geo_territory, "mission": geo_mission}
     territory = _coerce(TerritoryConfig, raw["territory"], "territory")
-    fleet_raw = raw.get("fleet")
-    if not isinstance(fleet_raw, list) or not fleet_raw:
-        raise ScenarioError("fleet", fleet_raw, "at least one [[fleet]] group with count >= 1")
-    if len(fleet_raw) > L.MAX_DRONES:
-        raise ScenarioError("fleet", f"{len(fleet_raw)} groups", f"at most {L.MAX_DRONES} groups")
-    fleet = tuple(_coerce(FleetConfig, g, f"fleet[{i}]") for i, g in enumerate(fleet_raw))
-    if sum(g.count for g in fleet) > L.MAX_DRONES:
-        raise ScenarioError(
-            "fleet", f"{sum(g.count for g in fleet)} drones", f"at most {L.MAX_DRONES} drones"
-        )
-    from chaoswarm.core.airframes import available_airframes
-
-    known = available_airframes()
-    for i, g in enumerate(fleet):
-        if g.model not in known:
-            raise ScenarioError(f"fleet[{i}].model", g.model, f"one of {', '.join(known)}")
+    fleet = _fleet_from(raw.get("fleet"))
     params_raw = raw.get("params", {})
     if not isinstance(params_raw, dict):
         raise ScenarioError("params", params_raw, "a table of θ by paper symbol")
