@@ -71,11 +71,11 @@ def measure(n_drones: int, side_cells: int, ticks: int, seed: int = 0) -> dict[s
         obs = Observation(
             t, pos.copy(), hdg.copy(), np.full(n_drones, CRUISE_MPS), ones, ones, np.zeros(n_drones)
         )
-        next_area = engine._next_area_s  # the engine's own schedule (read for the split only)
+        next_area = engine.area.next_s  # the engine's own schedule (read for the split only)
         t0 = time.perf_counter()
         cmd = engine.step(obs, BASELINE, DT_S)
         times[k] = time.perf_counter() - t0
-        relabel[k] = engine._next_area_s != next_area
+        relabel[k] = engine.area.next_s != next_area
         hdg = cmd.heading_rad
         step = (cmd.speed_mps * DT_S)[:, None] * np.stack([np.cos(hdg), np.sin(hdg)], axis=1)
         pos = np.clip(pos + step, 0.0, side_m - 1e-6)

@@ -30,10 +30,10 @@ from chaoswarm.algorithm.engine import (
     smooth_heading,
     swarm_forces,
     unit,
-    wrap_angle,
 )
 from chaoswarm.algorithm.params import BASELINE
 from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.angles import wrap_angle
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
 from chaoswarm.core.fleet import Fleet
 from chaoswarm.core.geometry import Obstacles
@@ -114,6 +114,29 @@ def scanned_everywhere(grid: CoverageGrid) -> None:
     grid.visits[grid.free] = 1
 
 
+def spy(obj, name: str) -> list:
+    """Record every return value of ``obj.name`` (an instance-level wrapper of the method)."""
+    calls = []
+    orig = getattr(obj, name)
+
+    def wrapper(*args, **kwargs):
+        out = orig(*args, **kwargs)
+        calls.append(out)
+        return out
+
+    setattr(obj, name, wrapper)
+    return calls
+
+
+def watch(eng: ChaoticEngine) -> dict[str, list]:
+    """Spies on θ* (``selected``), ψ̂ (``desired``) and the four force vectors (``forces``)."""
+    return {
+        "selected": spy(eng.selector, "select"),
+        "desired": spy(eng, "_desired_heading"),
+        "forces": spy(eng.chemistry, "forces"),
+    }
+
+
 # --- shapes, limits, smoothing ----------------------------------------------------------------
 
 
@@ -177,10 +200,11 @@ def test_ema_one_step_matches_alpha_by_hand():
 def test_engine_wires_the_ema_with_alpha_s():
     grid = square_grid(n=1)
     eng = make_engine(grid, 1)
+    w = watch(eng)
     h0 = 0.3
     theta = replace(BASELINE, psi_max_rad=math.radians(30))
     c = eng.step(observe(0.0, [[200.0, 200.0]], [h0]), theta, DT)
-    desired = eng.last_diagnostics.desired_rad
+    desired = w["desired"][-1]
     _, expect = smooth_heading(
         unit(np.array([h0])), desired, np.array([h0]), 0.25, math.radians(30)
     )
@@ -237,15 +261,17 @@ def test_engine_prefers_the_unscanned_side():
     grid = square_grid(n=1)
     grid.visits[:, :40] = 1  # west half scanned, east half (x ≥ 200 m) unscanned
     eng = make_engine(grid, 1, constants=EngineConstants(w_area=0.0))  # eq. (3) alone
+    w = watch(eng)
     eng.step(observe(0.0, [[195.0, 200.0]], [math.pi / 2]), BASELINE, DT)  # flying north
-    assert math.cos(eng.last_diagnostics.selected_rad[0]) > 0.5  # turns east
+    assert math.cos(w["selected"][-1][0]) > 0.5  # turns east
 
 
 def test_drone_at_a_wall_does_not_push_into_it():
     grid = square_grid(side_m=200.0, n=1)
     eng = make_engine(grid, 1)
+    w = watch(eng)
     eng.step(observe(0.0, [[197.0, 100.0]], [0.0]), BASELINE, DT)  # 3 m from the east wall
-    assert math.cos(eng.last_diagnostics.selected_rad[0]) < 0.5
+    assert math.cos(w["selected"][-1][0]) < 0.5
     _, poss, _ = fly(eng, grid, [[197.0, 100.0]], [0.0], ticks=60)
     assert np.linalg.norm(poss[-1] - poss[0]) > 30.0  # it got away instead of pressing on
 
@@ -267,9 +293,10 @@ def test_separation_pushes_two_close_drones_apart():
     grid = square_grid(n=2)
     scanned_everywhere(grid)  # nothing to prefer: the forces decide
     eng = make_engine(grid, 2)
+    w = watch(eng)
     pos = np.array([[198.0, 200.0], [202.0, 200.0]])
     eng.step(observe(0.0, pos, [math.pi / 2, math.pi / 2]), BASELINE, DT)
-    des = unit(eng.last_diagnostics.desired_rad)
+    des = unit(w["desired"][-1])
     assert des[0] @ (pos[0] - pos[1]) > 0 and des[1] @ (pos[1] - pos[0]) > 0
     _, poss, _ = fly(eng, grid, pos, [math.pi / 2] * 2, ticks=40, mark=False)
     assert np.linalg.norm(poss[-1, 0] - poss[-1, 1]) > 15.0  # beyond SAFE_DISTANCE
@@ -284,12 +311,14 @@ def test_cohesion_pulls_a_loner_toward_the_group():
         grid = square_grid(n=4)
         scanned_everywhere(grid)
         eng = make_engine(grid, 4)
+        w = watch(eng)
         eng.step(observe(0.0, pos, hdg), replace(BASELINE, xi=xi), DT)
-        diag = eng.last_diagnostics
+        cohesion = w["forces"][-1][1]
         # Local centroid of the loner's neighbours is (150, 200): cohesion = (−50/60, 0).
-        np.testing.assert_allclose(diag.cohesion[3], [-50.0 / 60.0, 0.0], atol=1e-12)
+        np.testing.assert_allclose(cohesion[3], [-50.0 / 60.0, 0.0], atol=1e-12)
         to_group = np.array([-1.0, 0.0])
-        rot[xi] = unit(diag.desired_rad[3]) @ to_group - unit(diag.selected_rad[3]) @ to_group
+        desired, selected = w["desired"][-1][3], w["selected"][-1][3]
+        rot[xi] = unit(desired) @ to_group - unit(selected) @ to_group
     assert rot[0.3] > 0 and rot[2.0] > rot[0.3]  # pulled toward the group, more with ξ
 
 
@@ -312,17 +341,17 @@ def test_leash_engages_only_beyond_s_max():
     eng = make_engine(grid, 4)
     hdg = np.zeros(4)
     eng.step(observe(0.0, pos, hdg), theta, DT)
-    lea = eng.last_diagnostics.leash
+    lea = eng.chemistry.leash
     np.testing.assert_array_equal(lea[:3], 0.0)
     pull = (c - pos[3]) / np.linalg.norm(c - pos[3])
     np.testing.assert_allclose(lea[3], 0.2 * pull)  # EMA: β · unit pull
     eng.step(observe(DT, pos, hdg), theta, DT)
-    np.testing.assert_allclose(eng.last_diagnostics.leash[3], 0.36 * pull)  # 0.8·0.2 + 0.2
+    np.testing.assert_allclose(eng.chemistry.leash[3], 0.36 * pull)  # 0.8·0.2 + 0.2
     # A compact swarm never feels it.
     eng2 = make_engine(square_grid(n=4), 4)
     for k in range(20):
         eng2.step(observe(k * DT, [*pos[:3].tolist(), [220.0, 200.0]], hdg), theta, DT)
-        np.testing.assert_array_equal(eng2.last_diagnostics.leash, 0.0)
+        np.testing.assert_array_equal(eng2.chemistry.leash, 0.0)
 
 
 @settings(max_examples=25, deadline=None)
@@ -380,6 +409,7 @@ def test_logistic_guard_reseeds_degenerate_states():
 def test_stuck_drone_escapes_and_moving_drone_does_not():
     grid = square_grid(n=2)
     eng = make_engine(grid, 2)
+    w = watch(eng)
     theta = replace(BASELINE, dt_c_s=1.0)  # window = 3 checks = 3 s
     for k in range(41):
         t = k * DT
@@ -395,7 +425,7 @@ def test_stuck_drone_escapes_and_moving_drone_does_not():
     assert eng.goal_target_m[0] == pytest.approx(esc[0].target_m)
     eng.step(observe(4.05, [[100.0, 100.0], [90.5, 300.0]], [0.0, 0.0]), theta, DT)
     bearing = math.atan2(esc[0].target_m[1] - 100.0, esc[0].target_m[0] - 100.0)
-    assert abs(wrap_angle(eng.last_diagnostics.selected_rad[0] - bearing)) < math.radians(45)
+    assert abs(wrap_angle(w["selected"][-1][0] - bearing)) < math.radians(45)
     # When its target cell gets scanned the escape ends.
     grid.visits[iy[0], ix[0]] = 1
     eng.step(observe(4.1, [[100.0, 100.0], [91.0, 300.0]], [0.0, 0.0]), theta, DT)
@@ -446,32 +476,31 @@ def test_no_redirect_when_at_most_tau_of_the_swarm_is_in_scanned_cells():
     n = 4
     grid = square_grid(n=n)
     grid.visits[:, :20] = 2  # only x < 100 m re-scanned
-    theta = replace(BASELINE, dt_c_s=0.5, z_cells=1.0)
-    eng = make_engine(grid, n)
     pos = np.array([[50.0, 50.0], [250.0, 150.0], [300.0, 100.0], [350.0, 300.0]])  # 1/4
-    for k in range(60):
-        eng.step(observe(k * DT, pos, np.zeros(n)), theta, DT)
-    assert eng.last_in_scanned_frac == pytest.approx(0.25)
-    assert not any(e.kind is EventKind.REDIRECT for e in eng.events)
+    redirects = {}
+    for tau in (0.35, 0.2):  # 1/4 of the swarm: at most 0.35, more than 0.2
+        theta = replace(BASELINE, dt_c_s=0.5, z_cells=1.0, tau=tau)
+        eng = make_engine(grid, n)
+        for k in range(60):
+            eng.step(observe(k * DT, pos, np.zeros(n)), theta, DT)
+        redirects[tau] = sum(e.kind is EventKind.REDIRECT for e in eng.events)
+    assert redirects == {0.35: 0, 0.2: 1}  # 0.2: fires at 2.0 s, then the t_r cooldown
 
 
 def test_redirect_is_a_value_a_link_can_deliver_to_a_subset():
     n = 4
     grid = square_grid(n=n)
-    grid.visits[:, :40] = 2
-    theta = replace(BASELINE, dt_c_s=0.5, z_cells=1.0)
-    eng = make_engine(grid, n, auto_apply_redirects=False)
+    eng = make_engine(grid, n)
     pos = np.array([[50.0, 50.0], [50.0, 150.0], [100.0, 100.0], [150.0, 300.0]])
-    for k in range(25):
-        eng.step(observe(k * DT, pos, np.zeros(n)), theta, DT)
-    queued = eng.pop_redirects()
-    assert len(queued) == 1 and isinstance(queued[0], Redirect) and eng.outbox == []
-    np.testing.assert_array_equal(eng.goal_kind, GoalKind.NONE)  # nothing applied yet
-    took = eng.apply_redirect(queued[0], np.array([True, False, True, False]))
+    for k in range(3):
+        eng.step(observe(k * DT, pos, np.zeros(n)), BASELINE, DT)
+    np.testing.assert_array_equal(eng.goal_kind, GoalKind.NONE)
+    r = Redirect(0.2, (297.5, 197.5))
+    took = eng.apply_redirect(r, np.array([True, False, True, False]))
     assert took == 2
     np.testing.assert_array_equal(eng.goal_kind, [2, 0, 2, 0])
-    np.testing.assert_allclose(eng.goal_target_m[0], queued[0].target_m)
-    assert queued[0].to_json()["target_m"] == list(queued[0].target_m)
+    np.testing.assert_allclose(eng.goal_target_m[0], r.target_m)
+    assert r.to_json() == {"t_s": 0.2, "target_m": [297.5, 197.5]}
 
 
 # --- area vector ------------------------------------------------------------------------------
@@ -511,6 +540,7 @@ def test_scanned_drones_drift_along_the_area_vector():
 def test_inactive_gets_zero_speed_and_silent_keeps_its_last_command():
     grid = square_grid(n=3)
     eng = make_engine(grid, 3)
+    w = watch(eng)
     pos = np.array([[100.0, 100.0], [200.0, 200.0], [300.0, 300.0]])
     hdg = np.zeros(3)
     for k in range(3):
@@ -523,7 +553,7 @@ def test_inactive_gets_zero_speed_and_silent_keeps_its_last_command():
     )
     assert c.speed_mps[0] == 0.0
     assert c.heading_rad[1] == last.heading_rad[1] and c.speed_mps[1] == last.speed_mps[1]
-    assert np.isnan(eng.last_diagnostics.selected_rad[1])
+    assert w["selected"][-1].shape == (1,)  # only drone 2 (active, reporting) is steered
     # The silent drone is dead-reckoned along its last command.
     step = last.speed_mps[1] * DT * unit(np.array([last.heading_rad[1]]))[0]
     np.testing.assert_allclose(eng.position_estimate_m[1], est0 + step)
@@ -630,8 +660,9 @@ def test_safe_distance_inflation_widens_separation():
     for extra in (0.0, 5.0):
         grid = square_grid(n=2)
         eng = make_engine(grid, 2, safe_distance_inflation_m=extra)
+        w = watch(eng)
         eng.step(observe(0.0, pos, [0.0, 0.0]), BASELINE, DT)
-        seps.append(eng.last_diagnostics.separation[0])
+        seps.append(w["forces"][-1][0][0])
     np.testing.assert_array_equal(seps[0], 0.0)
     np.testing.assert_allclose(seps[1], [-(20.0 / 18.0 - 1.0), 0.0])
 

@@ -15,7 +15,8 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import chaoswarm.algorithm.engine as eng
+import chaoswarm.algorithm.engine.chaos as chaos
+import chaoswarm.algorithm.engine.chemistry as chem
 from chaoswarm.algorithm.clusters import label_clusters
 from chaoswarm.algorithm.engine import (
     ChaoticEngine,
@@ -30,7 +31,8 @@ from chaoswarm.algorithm.territory import CoverageGrid, Territory
 from chaoswarm.core.fleet import Fleet
 from chaoswarm.core.geometry import Obstacles
 from chaoswarm.core.plant import Observation
-from chaoswarm.plants.grid import ClearanceRaster, GridPlant
+from chaoswarm.plants.grid import GridPlant
+from chaoswarm.plants.moves import ClearanceRaster
 
 
 def _fleet(n: int, scan_width: float = 10.0) -> Fleet:
@@ -96,28 +98,13 @@ def test_logistic_degenerate_states_fall_back_with_the_same_draws(n):
 _KW = dict(safe_distance_m=15.0, neighbour_radius_m=60.0, sep_gain_max=10.0)
 
 
-@settings(max_examples=40, deadline=None)
-@given(n=st.integers(2, 60), spread=st.sampled_from([20.0, 80.0, 300.0]), seed=st.integers(0, 99))
-def test_brute_force_pairs_equal_the_kd_tree(n, spread, seed):
-    pos = np.random.default_rng(seed).uniform(0, spread, (n, 2))
-    small = neighbour_pairs(pos, 60.0)
-    old = eng._BRUTE_PAIRS_MAX
-    try:
-        eng._BRUTE_PAIRS_MAX = 0  # force the KD-tree
-        tree = neighbour_pairs(pos, 60.0)
-    finally:
-        eng._BRUTE_PAIRS_MAX = old
-    for a, b in zip(small, tree, strict=True):
-        np.testing.assert_array_equal(a, b)
-
-
 @settings(max_examples=60, deadline=None)
 @given(n=st.integers(1, 8), spread=st.sampled_from([10.0, 40.0, 150.0]), seed=st.integers(0, 999))
 def test_small_swarm_forces_are_bit_identical_to_the_vectorised_kernel(n, spread, seed):
     rng = np.random.default_rng(seed)
     pos = rng.uniform(0, spread, (n, 2))
     hdg = rng.uniform(-math.pi, math.pi, n)
-    small = eng._swarm_forces_small(pos, hdg, 60.0, **_KW)
+    small = chem._swarm_forces_small(pos, hdg, 60.0, **_KW)
     assert small is not None
     i, j, d = neighbour_pairs(pos, 60.0)
     for a, b in zip(small, swarm_forces(pos, hdg, i, j, d, **_KW), strict=True):
@@ -126,7 +113,7 @@ def test_small_swarm_forces_are_bit_identical_to_the_vectorised_kernel(n, spread
 
 def test_small_swarm_forces_defer_coincident_drones():
     pos = np.array([[5.0, 5.0], [5.0, 5.0], [30.0, 5.0]])
-    assert eng._swarm_forces_small(pos, np.zeros(3), 60.0, **_KW) is None
+    assert chem._swarm_forces_small(pos, np.zeros(3), 60.0, **_KW) is None
 
 
 # --- ray sampling ---------------------------------------------------------------------------
@@ -193,7 +180,7 @@ def test_engine_without_masks_equals_the_masked_path_for_the_same_drones():
     g3, g4 = _square(300.0, 5.0, 3), _square(300.0, 5.0, 4)
     e3 = ChaoticEngine(g3, _fleet(3), EngineConstants(), np.random.default_rng(1), 30.0)
     e4 = ChaoticEngine(g4, _fleet(4), EngineConstants(), np.random.default_rng(1), 30.0)
-    e4._chaos_x[:3] = e3._chaos_x  # same chaotic states for the shared drones
+    e4.selector.chaos_x[:3] = e3.selector.chaos_x  # same chaotic states for the shared drones
     pos = np.array([[100.0, 100.0], [120.0, 100.0], [140.0, 110.0]])
     hdg = np.array([0.3, 1.0, -2.0])
     for k in range(80):
@@ -340,9 +327,11 @@ def test_segment_shortcuts_agree_with_the_exact_test():
     for length in (0.5, 2.0, 15.0):
         ang = rng.uniform(-math.pi, math.pi, start.shape[0])
         end = start + length * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        exact = plant._segments_free_exact(start, end)
-        np.testing.assert_array_equal(plant._segments_free(start, end), exact)
-        np.testing.assert_array_equal(plant._segments_free(start, end, point_stage=False), exact)
+        exact = plant._moves.segments_free_exact(start, end)
+        np.testing.assert_array_equal(plant._moves.segments_free(start, end), exact)
+        np.testing.assert_array_equal(
+            plant._moves.segments_free(start, end, point_stage=False), exact
+        )
         assert 0 < exact.mean() < 1  # both outcomes are exercised
 
 
@@ -362,9 +351,9 @@ def test_plant_power_equals_the_energy_module_and_the_bound_holds():
                       power_models={"t": pm})  # fmt: skip
     v = np.random.default_rng(2).uniform(0.0, 15.0, (50, 2))
     ref = shaft_power_w(v, pm.p0_w, pm.pi_w, pm.u_tip_mps, pm.v0_mps, pm.parasite_coeff_w_per_mps3)
-    np.testing.assert_array_equal(plant._electric_power_w(v), ref / pm.efficiency)
+    np.testing.assert_array_equal(plant._power.electric_power_w(v), ref / pm.efficiency)
     dense = np.linspace(0.0, 15.0, 5001)[:, None] * np.ones(2)
-    assert np.all(plant._electric_power_w(dense) < plant._p_bound_w)
+    assert np.all(plant._power.electric_power_w(dense) < plant._power.bound_w)
 
 
 # --- whole missions: small-n Python paths against the vectorised kernels --------------------
@@ -384,8 +373,8 @@ def test_small_swarm_paths_reproduce_the_vectorised_mission_bit_for_bit(seed, mo
     # redirect (goal) paths run whatever the draw.
     s = s.replace(engine=replace(s.engine, stuck_cell_visits_min=1))
     fast = run_mission(s, seed=seed).deterministic_json()
-    for name in ("_PY_FORCES_MAX", "_PY_ORBIT_MAX", "_BRUTE_PAIRS_MAX"):
-        monkeypatch.setattr(eng, name, 0)
+    monkeypatch.setattr(chem, "_PY_FORCES_MAX", 0)
+    monkeypatch.setattr(chaos, "_PY_ORBIT_MAX", 0)
     slow = run_mission(s, seed=seed).deterministic_json()
     assert json.dumps(fast, sort_keys=True) == json.dumps(slow, sort_keys=True)
     assert fast["events"].get("redirect", 0) > 0

@@ -25,6 +25,7 @@ Electrical power is P / powertrain_efficiency; :meth:`PowerModel.power_w` return
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,3 +165,43 @@ class PowerModel:
             "efficiency": self.efficiency,
             "hover_power_w": self.hover_power_w,
         }
+
+
+class FleetPower:
+    """The power models of a fleet as per-drone arrays, for a per-tick vectorised evaluation.
+
+    :meth:`electric_power_w` performs the operations of :func:`shaft_power_w` in the same
+    order (so bit-identical), with the per-airframe constants 2·v0² and U_tip² precomputed.
+
+    Parameters
+    ----------
+    models
+        One :class:`PowerModel` per drone (n).
+    max_speed_mps
+        (n,) fastest speed each drone can fly, m/s (for :attr:`bound_w`).
+    """
+
+    def __init__(self, models: Sequence[PowerModel], max_speed_mps: NDArray[np.float64]) -> None:
+        col = lambda f: np.array([getattr(m, f) for m in models], dtype=np.float64)
+        self._p0_w = col("p0_w")
+        self._pi_w = col("pi_w")
+        self._parasite = col("parasite_coeff_w_per_mps3")
+        self._efficiency = col("efficiency")
+        self._two_v0_sq = 2.0 * col("v0_mps") ** 2
+        self._u_tip_sq = col("u_tip_mps") ** 2
+        # An upper bound on the electrical power at any speed the plant can fly, W: while
+        # every drone has the energy for a whole step at this power, no drone can run out
+        # within the step, and the per-drone flight-time computation can be skipped.
+        grid_v = np.linspace(0.0, 1.0, 257)[:, None] * max_speed_mps[None, :]
+        #: (n,) upper bound on the electrical power at any speed in [0, max_speed], W
+        self.bound_w = 2.0 * np.max(self.electric_power_w(grid_v), axis=0) + 1.0
+
+    def electric_power_w(self, speed_mps: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Electrical power at ``speed_mps`` (n,) or (k, n), W: shaft power / efficiency."""
+        v = np.abs(speed_mps)
+        v2 = v**2
+        x = v2 / self._two_v0_sq
+        induced_ratio = np.sqrt(1.0 / (np.sqrt(1.0 + x * x) + x))
+        profile = self._p0_w * (1.0 + 3.0 * v2 / self._u_tip_sq)
+        p = profile + self._pi_w * induced_ratio + self._parasite * v**3
+        return p / self._efficiency
