@@ -29,7 +29,7 @@ def test_baseline_flies_inside_free_space(fixed_map, mode: Mode) -> None:
     r = run_mission(fixed_map, mode=mode, seed=1)
     assert 0 < r.coverage <= 1
     setup = prepare(fixed_map, 1)
-    xy = r.trajectory_m[:, :, :2].reshape(-1, 2)
+    xy = r.arrays.trajectory_m[:, :, :2].reshape(-1, 2)
     assert setup.territory.free_xy(xy[:, 0], xy[:, 1]).all()
     again = run_mission(fixed_map, mode=mode, seed=1)
     assert again.coverage == r.coverage and again.distance_m == r.distance_m

@@ -17,11 +17,11 @@ from chaoswarm.algorithm.controller import (
     RULES,
     SETTLED_GAP_FRAC,
     AdaptiveController,
-    ControllerMode,
     FixedController,
     cycles_to_converge,
     make_controller,
 )
+from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
 from chaoswarm.algorithm.terrain_profile import DynamicProfile, StaticProfile, TerritoryProfile
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
@@ -268,7 +268,7 @@ def test_alpha_is_validated(alpha: object) -> None:
         (lambda: AdaptiveController(t_r_cap_s=-1.0), "controller.t_r_cap_s"),
         (lambda: AdaptiveController(max_shift_frac=0.0), "controller.max_shift_frac"),
         (lambda: AdaptiveController(rules=(RULES[0], RULES[0])), "controller.rules"),
-        (lambda: make_controller("sometimes"), "controller.mode"),
+        (lambda: make_controller("sometimes"), "mission.mode"),
     ],
 )
 def test_other_configuration_is_validated(build, key: str) -> None:
@@ -294,7 +294,7 @@ def test_target_is_pure_and_no_rule_keeps_a_non_integral_baseline() -> None:
 @given(profiles=st.lists(_profiles, min_size=1, max_size=6))
 def test_fixed_controller_never_changes_theta(profiles: list) -> None:
     ctl = make_controller("fixed", alpha=0.9)
-    assert isinstance(ctl, FixedController) and ctl.mode is ControllerMode.FIXED
+    assert isinstance(ctl, FixedController) and ctl.mode is Mode.FIXED
     for k, prof in enumerate(profiles):
         assert ctl.update(5.0 * k, prof) == BASELINE
         assert ctl.target(prof).theta == BASELINE and ctl.target(prof).fired == ()
@@ -303,8 +303,15 @@ def test_fixed_controller_never_changes_theta(profiles: list) -> None:
     assert [p for _, p in ctl.history] == [BASELINE] * (len(profiles) + 1)
 
 
+@pytest.mark.parametrize("mode", ["lawnmower", "random", "levy", "frontier"])
+def test_baseline_modes_fly_a_fixed_theta(mode: str) -> None:
+    ctl = make_controller(mode, alpha=0.9, t0_s=2.0)
+    assert isinstance(ctl, FixedController) and ctl.history == [(2.0, BASELINE)]
+    assert isinstance(make_controller(Mode.ADAPTIVE, alpha=0.9), AdaptiveController)
+
+
 def test_history_and_firings_are_recorded() -> None:
-    ctl = make_controller(ControllerMode.ADAPTIVE)
+    ctl = make_controller(Mode.ADAPTIVE)
     assert ctl.history == [(0.0, BASELINE)]
     ctl.update(5.0, profile(kappa=0.5))
     ctl.update(10.0, profile(C_u=7, phi=0.6))

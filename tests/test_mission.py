@@ -108,4 +108,4 @@ def test_bundled_scenarios_fly(name: str) -> None:
     s = s.replace(mission=replace(s.mission, duration_s=10.0))
     r = run_mission(s)
     assert 0 < r.coverage <= 1
-    assert r.trajectory_m.shape[1] == s.n_drones
+    assert r.arrays.trajectory_m.shape[1] == s.n_drones

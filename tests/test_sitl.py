@@ -112,8 +112,8 @@ def test_plant_satisfies_the_protocol() -> None:
 
 
 def test_perfect_gnss_claimed_equals_true(calm: MissionResult) -> None:
-    assert calm.true_visits is not None
-    np.testing.assert_array_equal(calm.visits, calm.true_visits)
+    assert calm.arrays.true_visits is not None
+    np.testing.assert_array_equal(calm.arrays.visits, calm.arrays.true_visits)
     assert calm.extra["false_claimed"] == 0.0
     assert calm.extra["claimed_coverage"] == calm.extra["true_coverage"] > 0.0
 
@@ -136,8 +136,8 @@ def test_energy_is_within_the_airframes_physical_band(calm: MissionResult) -> No
 
 
 def test_consumer_gnss_claims_cells_it_never_saw(consumer: MissionResult) -> None:
-    assert consumer.true_visits is not None
-    assert not np.array_equal(consumer.visits > 0, consumer.true_visits > 0)
+    assert consumer.arrays.true_visits is not None
+    assert not np.array_equal(consumer.arrays.visits > 0, consumer.arrays.true_visits > 0)
     assert consumer.extra["false_claimed"] > 0.0
     assert consumer.extra["claimed_coverage"] != consumer.extra["true_coverage"]
     # The 3σ inflation needs the receiver's total per-axis σ: 2.5 m CEP / 1.1774.
@@ -232,11 +232,13 @@ def test_drone_loss_stops_that_drone_and_the_others_fly_on() -> None:
     losses = [e for e in r.events if e.kind == "drone_loss"]
     assert [(e.drone, e.t_s) for e in losses] == [(1, pytest.approx(5.0))]
     assert not r.drones[1].active_at_end and r.drones[0].active_at_end and r.drones[2].active_at_end
-    after = r.trajectory_t_s >= 5.0 + 0.1
-    lost = r.trajectory_m[after, 1]
+    after = r.arrays.trajectory_t_s >= 5.0 + 0.1
+    lost = r.arrays.trajectory_m[after, 1]
     np.testing.assert_array_equal(lost, np.broadcast_to(lost[0], lost.shape))  # it stopped
     for i in (0, 2):  # the others keep flying
-        moved = np.linalg.norm(r.trajectory_m[after][-1, i, :2] - r.trajectory_m[after][0, i, :2])
+        moved = np.linalg.norm(
+            r.arrays.trajectory_m[after][-1, i, :2] - r.arrays.trajectory_m[after][0, i, :2]
+        )
         assert moved > 50.0
     assert r.extra["crashes"] == 0
 

@@ -40,6 +40,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
 from chaoswarm.algorithm.terrain_profile import TerritoryProfile
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
@@ -263,13 +264,6 @@ RULES: tuple[Rule, ...] = (
 )
 
 
-class ControllerMode(StrEnum):
-    """Which controller a mission runs."""
-
-    ADAPTIVE = "adaptive"
-    FIXED = "fixed"
-
-
 @dataclass(frozen=True, slots=True)
 class RuleFiring:
     """Rule ``rule`` fired at ``t_s`` and contributed ``deltas`` (field name -> internal units)."""
@@ -326,7 +320,7 @@ class Target:
 class Controller(Protocol):
     """What the mission loop needs from a controller (adaptive or fixed)."""
 
-    mode: ControllerMode
+    mode: Mode
 
     @property
     def current(self) -> Params: ...
@@ -472,7 +466,7 @@ class AdaptiveController(_Recorded):
         Time of the initial history entry (θ₀), s.
     """
 
-    mode = ControllerMode.ADAPTIVE
+    mode = Mode.ADAPTIVE
 
     def __init__(
         self,
@@ -617,7 +611,7 @@ class FixedController(_Recorded):
     same shape.
     """
 
-    mode = ControllerMode.FIXED
+    mode = Mode.FIXED
 
     def __init__(self, baseline: Params = BASELINE, *, t0_s: float = 0.0) -> None:
         self.baseline = validate_baseline(baseline)
@@ -647,21 +641,22 @@ class FixedController(_Recorded):
 
 
 def make_controller(
-    mode: ControllerMode | str, baseline: Params = BASELINE, **kwargs: Any
+    mode: Mode | str, baseline: Params = BASELINE, **kwargs: Any
 ) -> AdaptiveController | FixedController:
-    """The controller for ``mode``; ``kwargs`` go to :class:`AdaptiveController`.
+    """The controller of a mission in ``mode``; ``kwargs`` go to :class:`AdaptiveController`.
 
-    In mode "fixed" only ``t0_s`` is used; adaptive options are ignored.
+    Mode "adaptive" adapts θ; every other mode ("fixed" and the baselines) flies θ₀
+    (:class:`FixedController`, which uses only ``t0_s`` and ignores adaptive options).
 
-    Raises :class:`ScenarioError` (key ``controller.mode``) on an unknown mode.
+    Raises :class:`ScenarioError` (key ``mission.mode``) on an unknown mode.
     """
     try:
-        mode = ControllerMode(mode)
+        mode = Mode(mode)
     except ValueError:
         raise ScenarioError(
-            "controller.mode", mode, f"one of {', '.join(m.value for m in ControllerMode)}"
+            "mission.mode", mode, f"one of {', '.join(m.value for m in Mode)}"
         ) from None
-    if mode is ControllerMode.FIXED:
-        # A scenario may carry adaptive options whatever its mode; fixed mode ignores them.
-        return FixedController(baseline, t0_s=kwargs.get("t0_s", 0.0))
-    return AdaptiveController(baseline, **kwargs)
+    if mode is Mode.ADAPTIVE:
+        return AdaptiveController(baseline, **kwargs)
+    # A scenario may carry adaptive options whatever its mode; the other modes ignore them.
+    return FixedController(baseline, t0_s=kwargs.get("t0_s", 0.0))

@@ -130,7 +130,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from chaoswarm.app.plots import save_mission_plots
 
         save_mission_plots(result, out, overwrite=True)
-        if result.true_visits is not None:  # a plant whose truth differs from its reports
+        if result.arrays.true_visits is not None:  # a plant whose truth differs from its reports
             from chaoswarm.app.physics_plots import save_physics_plots
 
             save_physics_plots(result, out)

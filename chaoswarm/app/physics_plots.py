@@ -41,10 +41,10 @@ _MARK_KINDS = {"crash": "x", "drone_loss": "s", "battery_empty": "v"}
 
 def _position_at(r: MissionResult, drone: int, t_s: float) -> NDArray[np.float64] | None:
     """The drone's logged true position nearest to ``t_s`` (None without a trajectory)."""
-    if r.trajectory_m.size == 0:
+    if r.arrays.trajectory_m.size == 0:
         return None
-    j = int(np.argmin(np.abs(r.trajectory_t_s - t_s)))
-    return r.trajectory_m[j, drone]
+    j = int(np.argmin(np.abs(r.arrays.trajectory_t_s - t_s)))
+    return r.arrays.trajectory_m[j, drone]
 
 
 def trajectories_figure(r: MissionResult):
@@ -52,17 +52,17 @@ def trajectories_figure(r: MissionResult):
     fig = plt.figure(figsize=(13, 5.5))
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
-    traj = r.trajectory_m
+    traj = r.arrays.trajectory_m
     n = traj.shape[1] if traj.ndim == 3 else 0
     z_top = float(np.nanmax(traj[..., 2])) * 1.1 if traj.size else 30.0
     theta = np.linspace(0.0, 2.0 * np.pi, 40)
-    for cx, cy, rad in r.obstacles:
+    for cx, cy, rad in r.arrays.obstacles:
         xs, ys = cx + rad * np.cos(theta), cy + rad * np.sin(theta)
         for z in (0.0, z_top):
             ax3.plot(xs, ys, np.full_like(xs, z), color="0.4", lw=0.6)
         for k in range(0, theta.size, 5):
             ax3.plot([xs[k], xs[k]], [ys[k], ys[k]], [0.0, z_top], color="0.6", lw=0.4)
-    for ring in r.outline[:1]:
+    for ring in r.arrays.outline[:1]:
         xy = np.asarray(ring)
         ax3.plot(xy[:, 0], xy[:, 1], np.zeros(len(xy)), color="k", lw=0.8)
     for i in range(n):
@@ -104,16 +104,16 @@ def coverage_true_vs_claimed_figure(r: MissionResult):
     coverage_map(
         r,
         axes[0],
-        visits=r.visits,
+        visits=r.arrays.visits,
         title=f"claimed (GNSS after the downlink): {100 * claimed:.1f}%",
     )
-    if r.true_visits is not None:
+    if r.arrays.true_visits is not None:
         true = r.extra.get("true_coverage", float("nan"))
         false = r.extra.get("false_claimed", float("nan"))
         coverage_map(
             r,
             axes[1],
-            visits=r.true_visits,
+            visits=r.arrays.true_visits,
             title=f"true (ground truth): {100 * true:.1f}%  ·  falsely claimed {100 * false:.2f}%",
         )
     else:

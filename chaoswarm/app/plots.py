@@ -16,9 +16,9 @@ from chaoswarm.mission.result import MissionResult
 
 
 def _draw_territory(ax, r: MissionResult) -> None:
-    for i, ring in enumerate(r.outline):
+    for i, ring in enumerate(r.arrays.outline):
         ax.add_patch(Polygon(ring, closed=True, fill=False, ec="k" if i == 0 else "0.3", lw=1.2))
-    for cx, cy, rad in r.obstacles:
+    for cx, cy, rad in r.arrays.obstacles:
         ax.add_patch(Circle((cx, cy), rad, fc="0.35", ec="k", alpha=0.85))
 
 
@@ -27,12 +27,12 @@ def coverage_map(r: MissionResult, ax=None, *, visits=None, title: str | None = 
     own = ax is None
     if own:
         _, ax = plt.subplots(figsize=(7, 5.5))
-    visits = r.visits if visits is None else visits
+    visits = r.arrays.visits if visits is None else visits
     ny, nx = visits.shape
     img = np.full((ny, nx), np.nan)
-    img[r.free] = np.minimum(visits[r.free], 4)
-    x0, y0 = r.grid_origin_m
-    ext = (x0, x0 + nx * r.cell_size_m, y0, y0 + ny * r.cell_size_m)
+    img[r.arrays.free] = np.minimum(visits[r.arrays.free], 4)
+    x0, y0 = r.arrays.grid_origin_m
+    ext = (x0, x0 + nx * r.arrays.cell_size_m, y0, y0 + ny * r.arrays.cell_size_m)
     cmap = plt.get_cmap("YlGn", 5).with_extremes(bad="white")
     im = ax.imshow(
         img, origin="lower", extent=ext, cmap=cmap, vmin=-0.5, vmax=4.5, interpolation="nearest"
@@ -40,16 +40,16 @@ def coverage_map(r: MissionResult, ax=None, *, visits=None, title: str | None = 
     cb = ax.figure.colorbar(im, ax=ax, ticks=range(5), shrink=0.8)
     cb.set_label("scan events per cell (4 = 4+)")
     _draw_territory(ax, r)
-    if r.trajectory_m.size:
-        for i in range(r.trajectory_m.shape[1]):
-            xy = r.trajectory_m[:, i, :2]
+    if r.arrays.trajectory_m.size:
+        for i in range(r.arrays.trajectory_m.shape[1]):
+            xy = r.arrays.trajectory_m[:, i, :2]
             ax.plot(xy[:, 0], xy[:, 1], lw=0.9, label=f"drone {i}")
             ax.plot(xy[0, 0], xy[0, 1], "o", ms=4, color="k")
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_title(title or f"{r.scenario} · {r.mode} · coverage {100 * r.coverage:.1f}%")
-    if r.trajectory_m.shape[1] <= 10:
+    if r.arrays.trajectory_m.shape[1] <= 10:
         ax.legend(loc="upper right", fontsize=7)
     return ax.figure if own else None
 

@@ -19,8 +19,9 @@ import dataclasses
 import logging
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,11 +29,15 @@ from numpy.typing import NDArray
 from chaoswarm.algorithm.params import Params
 from chaoswarm.algorithm.territory import CoverageGrid
 from chaoswarm.core.errors import ScenarioError
-from chaoswarm.core.plant import Commands, Event, Observation, PlantFactory
+from chaoswarm.core.plant import Commands, Event, Observation, Plant, PlantFactory, Truth
 from chaoswarm.core.rng import Stream, rng_for
 from chaoswarm.mission.draw import MissionSetup, prepare
-from chaoswarm.mission.result import DroneSummary, MissionResult
+from chaoswarm.mission.result import DroneSummary, MissionArrays, MissionResult
 from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
+
+if TYPE_CHECKING:  # the analyser and controller are imported lazily at run time
+    from chaoswarm.algorithm.analyser import TerritoryAnalyser
+    from chaoswarm.algorithm.controller import Controller
 
 log = logging.getLogger(__name__)
 
@@ -87,16 +92,119 @@ def make_planner(
     return make_baseline(mode, setup.plant_spec(), grid, rng_for(seed, Stream.BASELINE))
 
 
-def make_controller(mode: Mode, scenario: Scenario):
-    from chaoswarm.algorithm.controller import AdaptiveController, FixedController
+@dataclass(frozen=True, slots=True)
+class _Parts:
+    """What one mission flies with: the grids, the plant and the three rates' actors."""
 
-    if mode is Mode.ADAPTIVE:
-        return AdaptiveController(
-            scenario.params,
-            alpha=scenario.controller.alpha,
-            t_r_cap_s=scenario.controller.t_r_cap_s,
-        )
-    return FixedController(scenario.params)
+    mode: Mode
+    kind: PlantKind
+    seed: int
+    setup: MissionSetup
+    claimed: CoverageGrid  #: marked from reported positions (what the swarm knows)
+    truth_grid: CoverageGrid | None  #: marked from true positions (None: the plant reports truth)
+    plant: Plant
+    analyser: TerritoryAnalyser
+    controller: Controller
+    planner: Planner
+    nav_sigma_m: float
+
+
+def _build(
+    scenario: Scenario,
+    mode: Mode | str | None,
+    seed: int | None,
+    plant: PlantKind | str | None,
+    setup: MissionSetup | None,
+    plant_factory: PlantFactory | None,
+) -> _Parts:
+    """Resolve the overrides and build grids, plant, analyser, controller and planner."""
+    from chaoswarm.algorithm.analyser import TerritoryAnalyser
+    from chaoswarm.algorithm.controller import make_controller
+
+    mode = Mode(mode) if mode is not None else scenario.mission.mode
+    kind = PlantKind(plant) if plant is not None else scenario.mission.plant
+    seed = scenario.seed if seed is None else int(seed)
+    setup = setup or prepare(scenario, seed)
+    mc = scenario.mission
+    cell_m = scenario.territory.cell_size_m
+    claimed = CoverageGrid(setup.territory, cell_m, setup.fleet.n)
+    factory = plant_factory if plant_factory is not None else load_plant_factory(kind)
+    plant_obj = factory(setup.plant_spec())
+    # A plant that reports the truth needs one grid for both; otherwise keep ground truth apart.
+    truth_grid = (
+        None if plant_obj.observes_truth else CoverageGrid(setup.territory, cell_m, setup.fleet.n)
+    )
+    analyser = TerritoryAnalyser(setup.territory, claimed, slow_period_s=mc.slow_period_s)
+    controller = make_controller(
+        mode,
+        scenario.params,
+        alpha=scenario.controller.alpha,
+        t_r_cap_s=scenario.controller.t_r_cap_s,
+    )
+    # The paper's remedy for positioning error: inflate SAFE_DISTANCE and z by 3σ of the nav solution.
+    nav_sigma_m = float(plant_obj.nav_sigma_m)
+    inflate_m = 3.0 * nav_sigma_m if mc.nav_uncertainty_inflation else 0.0
+    planner = make_planner(mode, setup, claimed, seed, safe_distance_inflation_m=inflate_m)
+    return _Parts(
+        mode, kind, seed, setup, claimed, truth_grid, plant_obj, analyser, controller, planner,
+        nav_sigma_m,
+    )  # fmt: skip
+
+
+class _Track:
+    """Per-tick bookkeeping: the coverage series, the sampled true trajectory, distance flown.
+
+    Parameters
+    ----------
+    n_ticks
+        Ticks of the mission (the series have n_ticks + 1 samples).
+    every
+        Trajectory sample interval, ticks (the last tick is always sampled).
+    radius_m
+        (n,) footprint radii, metres (marking the ground-truth grid).
+    truth_grid
+        The ground-truth grid, or None where the plant reports the truth.
+    start_xy_m
+        (n, 2) true start positions, metres.
+    """
+
+    def __init__(
+        self,
+        n_ticks: int,
+        every: int,
+        radius_m: NDArray[np.float64],
+        truth_grid: CoverageGrid | None,
+        start_xy_m: NDArray[np.float64],
+    ) -> None:
+        self.n_ticks = n_ticks
+        self.every = every
+        self.radius_m = radius_m
+        self.truth_grid = truth_grid
+        self.times = np.empty(n_ticks + 1)
+        self.cov = np.empty(n_ticks + 1)
+        self.true_cov = np.empty(n_ticks + 1)
+        self.traj_t: list[float] = []
+        self.traj: list[NDArray[np.float64]] = []
+        self.dist = np.zeros(start_xy_m.shape[0])
+        self._prev_xy = start_xy_m.copy()
+
+    def record(self, k: int, t: float, truth: Truth, claimed: CoverageGrid) -> None:
+        """Tick ``k`` at ``t`` s: mark the truth grid, sample the series, add the distance."""
+        tg = self.truth_grid
+        if tg is not None:
+            tg.mark(truth.pos_m[:, :2], self.radius_m, truth.active)
+        self.times[k] = t
+        self.cov[k] = claimed.phi
+        if tg is not None:
+            self.true_cov[k] = tg.phi
+        if k % self.every == 0 or k == self.n_ticks:
+            self.traj_t.append(t)
+            self.traj.append(truth.pos_m.copy())
+        # sqrt(dx² + dy²): the same sum np.linalg.norm(axis=1) reduces, at a third of the calls
+        d_xy = truth.pos_m[:, :2] - self._prev_xy
+        d_xy *= d_xy
+        self.dist += np.sqrt(d_xy[:, 0] + d_xy[:, 1])
+        self._prev_xy = truth.pos_m[:, :2].copy()
 
 
 def run_mission(
@@ -127,90 +235,71 @@ def run_mission(
         Called as ``on_tick(k, n_ticks)`` after each tick (progress bars).
     """
     wall0 = time.perf_counter()
-    mode = Mode(mode) if mode is not None else scenario.mission.mode
-    kind = PlantKind(plant) if plant is not None else scenario.mission.plant
-    seed = scenario.seed if seed is None else int(seed)
-    setup = setup or prepare(scenario, seed)
+    m = _build(scenario, mode, seed, plant, setup, plant_factory)
     mc = scenario.mission
-    fleet = setup.fleet
-    n = fleet.n
-    radius = fleet.scan_radius_m
-
-    from chaoswarm.algorithm.analyser import TerritoryAnalyser
-
-    claimed = CoverageGrid(setup.territory, scenario.territory.cell_size_m, n)
-    factory = plant_factory if plant_factory is not None else load_plant_factory(kind)
-    plant_obj = factory(setup.plant_spec())
-    # A plant that reports the truth needs one grid for both; otherwise keep ground truth apart.
-    truth_grid = (
-        None
-        if plant_obj.observes_truth
-        else CoverageGrid(setup.territory, scenario.territory.cell_size_m, n)
-    )
-    analyser = TerritoryAnalyser(setup.territory, claimed, slow_period_s=mc.slow_period_s)
-    controller = make_controller(mode, scenario)
-    # The paper's remedy for positioning error: inflate SAFE_DISTANCE and z by 3σ of the nav solution.
-    nav_sigma_m = float(plant_obj.nav_sigma_m)
-    inflate_m = 3.0 * nav_sigma_m if mc.nav_uncertainty_inflation else 0.0
-    planner = make_planner(mode, setup, claimed, seed, safe_distance_inflation_m=inflate_m)
-
+    radius = m.setup.fleet.scan_radius_m
     n_ticks = mc.n_ticks
     tick = mc.tick_s
     adapt_every = max(1, round(mc.adapt_period_s / tick))
-    times = np.empty(n_ticks + 1)
-    cov = np.empty(n_ticks + 1)
-    true_cov = np.empty(n_ticks + 1)
-    traj_t: list[float] = []
-    traj: list[NDArray[np.float64]] = []
     events: list[Event] = []
-    dist = np.zeros(n)
     theta = scenario.params
     eng_src: Params | None = None  # the θ that eng_theta was inflated from
     eng_theta = theta
+    plant_obj = m.plant
     try:
         obs = plant_obj.observe()
-        prev_xy = plant_obj.truth().pos_m[:, :2].copy()
+        track = _Track(
+            n_ticks, mc.trajectory_every, radius, m.truth_grid, plant_obj.truth().pos_m[:, :2]
+        )
         for k in range(n_ticks + 1):
             t = k * tick
-            claimed.mark(obs.pos_m, radius, obs.active & obs.reporting)
-            truth = plant_obj.truth()
-            if truth_grid is not None:
-                truth_grid.mark(truth.pos_m[:, :2], radius, truth.active)
-            times[k] = t
-            cov[k] = claimed.phi
-            if truth_grid is not None:
-                true_cov[k] = truth_grid.phi
-            if k % mc.trajectory_every == 0 or k == n_ticks:
-                traj_t.append(t)
-                traj.append(truth.pos_m.copy())
-            # sqrt(dx² + dy²): the same sum np.linalg.norm(axis=1) reduces, at a third of the calls
-            d_xy = truth.pos_m[:, :2] - prev_xy
-            d_xy *= d_xy
-            dist += np.sqrt(d_xy[:, 0] + d_xy[:, 1])
-            prev_xy = truth.pos_m[:, :2].copy()
+            m.claimed.mark(obs.pos_m, radius, obs.active & obs.reporting)
+            track.record(k, t, plant_obj.truth(), m.claimed)
             if k == n_ticks:
                 break
             if k % adapt_every == 0:
-                theta = controller.update(t, analyser.profile(t))
+                theta = m.controller.update(t, m.analyser.profile(t))
             if theta is not eng_src:  # θ changes only on an adaptation: inflate it once then
-                eng_src = eng_theta = theta
-                if mc.nav_uncertainty_inflation and nav_sigma_m > 0:
-                    eng_theta = dataclasses.replace(
-                        theta, z_cells=theta.z_cells + 3 * nav_sigma_m / claimed.cell_size_m
-                    )
-            cmds = planner.step(obs, eng_theta, tick)
+                eng_src = theta
+                eng_theta = _inflated(theta, scenario, m)
+            cmds = m.planner.step(obs, eng_theta, tick)
             obs = plant_obj.step(cmds, tick)
-            events.extend(planner.drain_events())
+            events.extend(m.planner.drain_events())
             if on_tick is not None:
                 on_tick(k + 1, n_ticks)
         extra: dict[str, Any] = dict(plant_obj.extra_metrics())
         events.extend(plant_obj.drain_events())
         series = dict(plant_obj.series())
-        if truth_grid is not None:
-            series["true_coverage"] = true_cov
+        if m.truth_grid is not None:
+            series["true_coverage"] = track.true_cov
     finally:
         plant_obj.close()
-    for f in controller.firings:
+    return _assemble(scenario, m, track, obs, events, extra, series, wall0)
+
+
+def _inflated(theta: Params, scenario: Scenario, m: _Parts) -> Params:
+    """θ for the planner: z grows by 3σ of the nav solution (in cells) when asked to."""
+    if scenario.mission.nav_uncertainty_inflation and m.nav_sigma_m > 0:
+        return dataclasses.replace(
+            theta, z_cells=theta.z_cells + 3 * m.nav_sigma_m / m.claimed.cell_size_m
+        )
+    return theta
+
+
+def _assemble(
+    scenario: Scenario,
+    m: _Parts,
+    track: _Track,
+    obs: Observation,
+    events: list[Event],
+    extra: dict[str, Any],
+    series: dict[str, NDArray[np.float64]],
+    wall0: float,
+) -> MissionResult:
+    """The mission result from the final state: events sorted, per-drone figures, arrays."""
+    mc = scenario.mission
+    claimed, truth_grid, fleet = m.claimed, m.truth_grid, m.setup.fleet
+    for f in m.controller.firings:
         events.append(Event(f.t_s, "rule", None, {"rule": f.rule, "name": f.name}))
     events.sort(key=lambda e: (e.t_s, e.kind, -1 if e.drone is None else e.drone))
     if truth_grid is not None:
@@ -221,10 +310,11 @@ def run_mission(
             false_claimed=false_claimed / claimed.n_free,
         )
     energy = obs.energy_wh
-    escapes = np.zeros(n, dtype=int)
+    escapes = np.zeros(fleet.n, dtype=int)
     for e in events:
         if e.kind == "escape" and e.drone is not None:
             escapes[e.drone] += 1
+    dist = track.dist
     drones = tuple(
         DroneSummary(
             i,
@@ -234,34 +324,43 @@ def run_mission(
             bool(obs.active[i]),
             int(escapes[i]),
         )
-        for i in range(n)
+        for i in range(fleet.n)
     )
-    ob = setup.territory.obstacles
-    poly = setup.territory.polygon
     return MissionResult(
         scenario=scenario.name,
-        mode=mode.value,
-        plant=kind.value,
-        seed=seed,
-        duration_s=float(n_ticks * tick),
+        mode=m.mode.value,
+        plant=m.kind.value,
+        seed=m.seed,
+        duration_s=float(mc.n_ticks * mc.tick_s),
         coverage=claimed.phi,
         region_coverage=claimed.region_coverage(mc.region_cells, mc.region_threshold),
         distance_m=float(dist.sum()),
         energy_wh=float(np.sum(energy)),
         redundancy=claimed.rho_r,
-        time_s=times,
-        coverage_series=cov,
-        theta_series=[{"t_s": float(t), **p.to_json()} for t, p in controller.history],
+        time_s=track.times,
+        coverage_series=track.cov,
+        theta_series=[{"t_s": float(t), **p.to_json()} for t, p in m.controller.history],
         events=tuple(events),
         drones=drones,
         extra=extra,
         wall_time_s=time.perf_counter() - wall0,
+        arrays=_arrays(m, track),
+        series=series,
+    )
+
+
+def _arrays(m: _Parts, track: _Track) -> MissionArrays:
+    """The plotting arrays: final grids, the sampled true trajectory, Ω's outline and obstacles."""
+    claimed, truth_grid = m.claimed, m.truth_grid
+    ob = m.setup.territory.obstacles
+    poly = m.setup.territory.polygon
+    return MissionArrays(
         visits=claimed.visits.copy(),
         free=claimed.free.copy(),
         grid_origin_m=claimed.origin_m.copy(),
         cell_size_m=claimed.cell_size_m,
-        trajectory_t_s=np.array(traj_t),
-        trajectory_m=np.array(traj),
+        trajectory_t_s=np.array(track.traj_t),
+        trajectory_m=np.array(track.traj),
         obstacles=tuple(
             (float(c[0]), float(c[1]), float(r))
             for c, r in zip(ob.center_m, ob.radius_m, strict=True)
@@ -270,6 +369,5 @@ def run_mission(
             tuple(map(tuple, np.asarray(poly.exterior.coords))),
             *(tuple(map(tuple, np.asarray(r.coords))) for r in poly.interiors),
         ),
-        series=series,
         true_visits=None if truth_grid is None else truth_grid.visits.copy(),
     )

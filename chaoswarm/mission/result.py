@@ -44,12 +44,27 @@ class DroneSummary:
         }
 
 
+@dataclass(frozen=True, slots=True)
+class MissionArrays:
+    """The arrays the plots need: the grid at the end, the true trajectories and Ω's outline."""
+
+    visits: NDArray[np.int32]  #: (ny, nx) scan-event count per cell (claimed)
+    free: NDArray[np.bool_]  #: (ny, nx) cells inside Ω and outside obstacles
+    grid_origin_m: NDArray[np.float64]  #: (2,) lower-left grid corner, metres
+    cell_size_m: float  #: cell edge, metres
+    trajectory_t_s: NDArray[np.float64]  #: (S,) sample times, s
+    trajectory_m: NDArray[np.float64]  #: (S, n, 3) true positions, metres
+    obstacles: tuple[tuple[float, float, float], ...]  #: (cx, cy, r), metres
+    outline: tuple[tuple[tuple[float, float], ...], ...]  #: rings of Ω (outer first)
+    #: (ny, nx) ground-truth scan events (plants whose reports differ from the truth)
+    true_visits: NDArray[np.int32] | None = None
+
+
 @dataclass(frozen=True)
 class MissionResult:
     """Everything a mission produced.
 
-    The arrays (``visits``, ``free``, ``trajectory_m``, ...) feed the plots; the JSON
-    holds the summary, the series and the events.
+    The JSON holds the summary, the series and the events; :attr:`arrays` feeds the plots.
     """
 
     scenario: str
@@ -69,18 +84,8 @@ class MissionResult:
     drones: tuple[DroneSummary, ...]
     extra: dict[str, Any]  #: plant-specific figures (true_coverage, crashes, rtf, ...)
     wall_time_s: float
-    # arrays for plotting
-    visits: NDArray[np.int32]  #: (ny, nx) scan-event count per cell
-    free: NDArray[np.bool_]  #: (ny, nx)
-    grid_origin_m: NDArray[np.float64]
-    cell_size_m: float
-    trajectory_t_s: NDArray[np.float64]  #: (S,)
-    trajectory_m: NDArray[np.float64]  #: (S, n, 3) true positions
-    obstacles: tuple[tuple[float, float, float], ...]  #: (cx, cy, r)
-    outline: tuple[tuple[tuple[float, float], ...], ...]  #: rings of Ω (outer first)
+    arrays: MissionArrays  #: grid, trajectories and outline for the plots
     series: dict[str, NDArray[np.float64]] = field(default_factory=dict)  #: plant series for plots
-    #: (ny, nx) ground-truth scan events (physics plant)
-    true_visits: NDArray[np.int32] | None = None
 
     def event_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
