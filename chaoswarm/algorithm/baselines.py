@@ -37,6 +37,7 @@ from shapely.geometry import LineString, Point
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import Params
 from chaoswarm.algorithm.territory import CoverageGrid
+from chaoswarm.core.angles import wrap_angle
 from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec
 
 
@@ -225,7 +226,7 @@ class Lawnmower(_WaypointFollower):
 
     def _arc(self, a: NDArray, b: NDArray, c: NDArray, rad: float) -> list[NDArray]:
         t0, t1 = math.atan2(a[1] - c[1], a[0] - c[0]), math.atan2(b[1] - c[1], b[0] - c[0])
-        sweep = (t1 - t0 + math.pi) % (2 * math.pi) - math.pi
+        sweep = float(wrap_angle(t1 - t0))
         best: list[NDArray] = []
         best_free = -1
         for s in (

@@ -25,8 +25,8 @@ Every tick, for every drone, vectorised over drones:
    SAFE_DISTANCE, cohesion toward the local neighbourhood centroid (× ξ), alignment with
    the neighbours' mean heading (× w_align), and the centroid leash, an EMA pull toward
    the swarm centroid for drones farther than s_max from it. Neighbours come from
-   :class:`scipy.spatial.cKDTree` pair queries (all i < j pairs for small swarms: the
-   same pairs, cheaper).
+   :class:`scipy.spatial.cKDTree` pair queries (up to 8 drones: a scalar loop over all
+   i < j pairs, bit-identical).
 4. **Smoothing.** The desired heading ψ̂ = atan2(D) passes through an EMA on the unit
    vector (α_s); the turn toward it is clamped to ±ψ_max per tick.
 5. **Anti-jamming.** Every Δt_c: a drone that visited fewer than z unique cells over the
@@ -47,12 +47,13 @@ justifies every choice made where the paper is vague.
 
 Cost: at the paper's n = 3 a tick is bound by numpy's per-call overhead, not by
 arithmetic, so the common case (every drone active and reporting) applies no masks,
-the ray geometry is prepared once per engine (:class:`_RayPlan`), and a few kernels have
-small-n versions on Python floats (:func:`_orbit_checked`, :func:`_swarm_forces_small`).
-Each of these gives the same bits as the vectorised code it stands in for (the same IEEE
-operations in the same order; transcendental functions always come from numpy), which
-``tests/test_speedups.py`` checks down to whole missions. docs/benchmarks.md has the
-figures.
+the ray geometry is prepared once per engine (:class:`.rays.RayPlan`), and two kernels
+have small-n versions on Python floats (``chaos._orbit_checked`` for ≤ 256 orbit values,
+``chemistry._swarm_forces_small`` for ≤ 8 drones). Each gives the same bits as the
+vectorised code it stands in for (the same IEEE operations in the same order;
+transcendental functions always come from numpy), which ``tests/test_speedups.py`` checks
+down to whole missions. Each buys about 10 % of a paper mission's wall time
+(``bench/mission_speed.py``; docs/benchmarks.md has the figures).
 """
 
 from chaoswarm.algorithm.engine.area import AreaVector, LargestCluster, largest_cluster

@@ -79,8 +79,6 @@ class AntiJamming:
         self._redirect_after_s = -math.inf
         #: mission time of the next check, s (the engine's schedule)
         self.next_check_s = 0.0
-        #: fraction of active drones in already-scanned cells at the last check (None: none active)
-        self.last_in_scanned_frac: float | None = None
 
     def flat_cell(self, pos_m: NDArray[np.float64]) -> NDArray[np.int64]:
         """(m,) flat cell indices of positions (m, 2), metres."""
@@ -179,13 +177,11 @@ class AntiJamming:
         self._escape_stuck(t, theta)
         # Swarm level: fraction of active drones in already-scanned cells.
         if a.size == 0:
-            self.last_in_scanned_frac = None
             self._swarm_consecutive = 0
             return
         cells_a = self.flat_cell(pos_m[a])
         visits = self.grid.visits.reshape(-1)[cells_a]
         frac = float(np.count_nonzero(visits >= self.c.stuck_cell_visits_min)) / a.size
-        self.last_in_scanned_frac = frac
         self._swarm_consecutive = self._swarm_consecutive + 1 if frac > theta.tau else 0
         if (
             self._swarm_consecutive >= self.c.swarm_stuck_consecutive

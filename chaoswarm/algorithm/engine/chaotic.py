@@ -124,11 +124,6 @@ class ChaoticEngine:
         """(n, 2) current escape/redirect targets (meaningless where goal_kind is NONE)."""
         return self.jam.goal_target.copy()
 
-    @property
-    def last_in_scanned_frac(self) -> float | None:
-        """Fraction of active drones in already-scanned cells at the last check."""
-        return self.jam.last_in_scanned_frac
-
     def drain_events(self) -> list[Event]:
         """Events since the last call, as mission :class:`~chaoswarm.core.plant.Event` (Planner API)."""
         new = self.events[self._drained :]

@@ -156,7 +156,7 @@ def _swarm_forces_small(
 
     The same IEEE operations in the same order (pairs in (i, j) order, d² = dx² + dy²,
     √ correctly rounded, each bincount's running sum from 0.0), so the results are
-    bit-identical to the vectorised kernels (``tests/test_engine_speed.py`` checks it);
+    bit-identical to the vectorised kernels (``tests/test_speedups.py`` checks it);
     cos/sin of the headings still come from numpy. A few dozen float operations instead
     of about sixty numpy calls per tick at n = 3. Returns None when two drones coincide
     (d < 1e-9): the vectorised kernel handles that case.
