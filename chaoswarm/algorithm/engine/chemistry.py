@@ -8,7 +8,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from chaoswarm.algorithm.engine.heading import TWO_PI, unit
+from chaoswarm.algorithm.engine.heading import unit
+from chaoswarm.core.angles import TWO_PI
 
 
 def neighbour_pairs(

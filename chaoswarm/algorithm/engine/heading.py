@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
 
 from chaoswarm.core.angles import wrap_angle
-
-TWO_PI = 2.0 * math.pi
 
 
 def unit(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -8,12 +8,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from chaoswarm.algorithm.engine.chaos import logistic_orbit
-from chaoswarm.algorithm.engine.heading import TWO_PI
 from chaoswarm.algorithm.engine.rays import RayPlan, attractiveness, sample_planned_rays
 from chaoswarm.algorithm.engine.values import EngineConstants, GoalKind
 from chaoswarm.algorithm.params import Params
 from chaoswarm.algorithm.territory import CoverageGrid
-from chaoswarm.core.angles import wrap_angle
+from chaoswarm.core.angles import TWO_PI, wrap_angle
 
 #: GoalKind values as plain ints (an IntEnum attribute lookup costs more than the compare).
 _GOAL_NONE = int(GoalKind.NONE)
