@@ -38,7 +38,7 @@ class EngineEvent:
         return out
 
     def to_event(self) -> Event:
-        """The mission-result form (:class:`chaoswarm.mission.result.Event`)."""
+        """The mission-event form (:class:`chaoswarm.core.plant.Event`)."""
         detail = {} if self.target_m is None else {"target_m": list(map(float, self.target_m))}
         return Event(float(self.t_s), self.kind.value, self.drone, detail)
 
