@@ -78,10 +78,10 @@ def test_first_scan_ticks_reproduce_the_coverage_series() -> None:
     sc = short(ROOT / "scenarios" / "paper.toml", 15.0)
     result, rec, setup = fly_recorded(sc)
     s = build_series(result, rec, setup, None)
-    n_free = int(result.free.sum())
+    n_free = int(result.arrays.free.sum())
     counts = np.array([np.count_nonzero(s.coverage_at(k)) for k in range(s.n_ticks)])
     assert np.array_equal(counts, np.round(result.coverage_series * n_free).astype(int))
-    assert np.array_equal(s.coverage_at(s.n_ticks - 1), result.visits > 0)
+    assert np.array_equal(s.coverage_at(s.n_ticks - 1), result.arrays.visits > 0)
     assert s.first_scan.dtype == np.int32 and s.first_scan.min() == -1
 
 

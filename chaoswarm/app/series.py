@@ -178,7 +178,7 @@ def build_series(result: Any, recorder: SeriesRecorder, setup: Any, geo: dict | 
     # The true ground track where the drone moves; what it reports while it hovers.
     heading = np.where(speed > 0.2, np.arctan2(vel[..., 1], vel[..., 0]), rep_heading)
     grid, first = _first_scan(setup, [o.pos_m for o in obs], [o.active & o.reporting for o in obs])
-    if not np.array_equal(grid.visits, result.visits):
+    if not np.array_equal(grid.visits, result.arrays.visits):
         raise RuntimeError("the recorded observations do not reproduce the mission's coverage")
     physics = not recorder.observes_truth
     first_true = None
@@ -188,7 +188,7 @@ def build_series(result: Any, recorder: SeriesRecorder, setup: Any, geo: dict | 
         )
     ps = result.series
     pair = lambda a, b: np.column_stack([ps[a], ps[b]]) if a in ps and b in ps else None
-    rings = [np.asarray(r, dtype=np.float64) for r in result.outline]
+    rings = [np.asarray(r, dtype=np.float64) for r in result.arrays.outline]
     sc = setup.scenario
     meta = {
         "version": SERIES_VERSION,
@@ -213,12 +213,12 @@ def build_series(result: Any, recorder: SeriesRecorder, setup: Any, geo: dict | 
         energy_wh=np.stack([o.energy_wh for o in obs]).astype(np.float32),
         coverage=np.asarray(result.coverage_series[:T], dtype=np.float64),
         first_scan=first,
-        free=result.free.copy(),
-        grid_origin_m=np.asarray(result.grid_origin_m, dtype=np.float64),
-        cell_size_m=float(result.cell_size_m),
+        free=result.arrays.free.copy(),
+        grid_origin_m=np.asarray(result.arrays.grid_origin_m, dtype=np.float64),
+        cell_size_m=float(result.arrays.cell_size_m),
         rings_xy=np.concatenate(rings),
         ring_len=np.array([len(r) for r in rings], dtype=np.int64),
-        obstacles=np.array(result.obstacles, dtype=np.float64).reshape(-1, 3),
+        obstacles=np.array(result.arrays.obstacles, dtype=np.float64).reshape(-1, 3),
         pos_reported=np.stack([o.pos_m for o in obs]).astype(np.float32) if physics else None,
         true_coverage=np.asarray(ps["true_coverage"][:T]) if "true_coverage" in ps else None,
         first_scan_true=first_true,
