@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from chaoswarm.app.cli import main
-from chaoswarm.core.airframes import G_MPS2, load_airframe
+from chaoswarm.core.airframes import load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.plant import Commands
 from chaoswarm.mission.draw import prepare
@@ -153,41 +153,3 @@ def test_bad_neighbour_guard_value_is_one_clear_line(
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "autopilot.neighbour_guard" in lines[0] and str(path) in lines[0]
     assert not out.exists()
-
-
-def test_relative_cap_matches_the_braking_law_by_hand() -> None:
-    """Drone 0 at the origin, its neighbour reported 40 m east closing at 5 m/s: the east
-    component of a 12 m/s command at 30° is capped to V(gap) − 5 (the relative law), the
-    north component is kept; already flying east at 12 m/s it brakes first (2 v_allow − u);
-    a report 0.5 s old is extrapolated along its velocity."""
-    plant = sp.PhysicsPlant(
-        prepare(scenario_from_dict(_raw(IDEAL))).plant_spec(), neighbour_guard=True
-    )
-    try:
-        af = load_airframe("matrice300")
-        half_span = float(np.linalg.norm(af.rotor_pos_m, axis=1).max()) + af.rotor_radius_m
-        a = sp.GUARD_BRAKE_FRACTION * G_MPS2 * math.tan(af.max_tilt_rad)
-
-        def fly(report_xy: float, t_report_s: float, vel_now: float) -> tuple[float, float]:
-            plant._peer_view = [([0.0, t_report_s], [[0.0, 0.0], [report_xy, 0.0]],
-                                 [[0.0, 0.0], [-5.0, 0.0]], [True, True]), None]  # fmt: skip
-            nav_pos = np.array([[0.0, 0.0, 30.0], [report_xy, 0.0, 30.0]])
-            nav_vel = np.array([[vel_now, 0.0, 0.0], [-5.0, 0.0, 0.0]])
-            k = round(0.5 * plant.physics_hz)  # t = 0.5 s
-            track, speed = plant._neighbour_guard(
-                k, nav_pos, nav_vel, np.array([math.radians(30.0), math.pi]), np.array([12.0, 5.0])
-            )
-            return speed[0] * math.cos(track[0]), speed[0] * math.sin(track[0])
-
-        gap = 40.0 - 2 * half_span - sp.NEIGHBOUR_MARGIN_M
-        v_allow = float(sp.braking_speed_mps(gap, a, sp.GUARD_REACTION_S)) - 5.0
-        assert 0.0 < v_allow < 12.0 * math.cos(math.radians(30.0))
-        vx, vy = fly(40.0, 0.5, 0.0)
-        assert vx == pytest.approx(v_allow, abs=1e-9) and vy == pytest.approx(6.0, abs=1e-9)
-        vx, _ = fly(40.0, 0.5, 12.0)  # already closing at 12 + 5 relative: brake first
-        assert vx == pytest.approx(2 * v_allow - 12.0, abs=1e-9)
-        vx, _ = fly(42.5, 0.0, 0.0)  # reported 0.5 s ago at 42.5 m: now at 40 m
-        assert vx == pytest.approx(v_allow, abs=1e-9)
-        assert plant.extra_metrics()["neighbour_guard_steps"] == 3
-    finally:
-        plant.close()

@@ -385,7 +385,7 @@ def test_heterogeneous_fleet_flies_one_cascade_per_model() -> None:
     ]
     plant = PhysicsPlant.from_spec(prepare(scenario_from_dict(raw)).plant_spec())
     try:
-        assert [g.model for g in plant._groups] == ["matrice300", "x500"]
+        assert [g.model for g in plant._ap.groups] == ["matrice300", "x500"]
         cmds = Commands(np.zeros(3), np.array([12.0, 8.0, 8.0]), np.full(3, 30.0))
         for _ in range(30):
             plant.step(cmds, 0.1)

@@ -1,12 +1,12 @@
-"""The physics plant's fast paths give bit-identical results to the full computations.
+"""The onboard guards (sim3d.guards): the fast paths equal the full computations bit for bit.
 
 The obstacle guard and the geofence skip every (drone, hazard) pair farther than a
 conservative stopping distance (``_stop_bound_m``) and evaluate the rest in Python floats
 (``_cap_pairs``); two corrections on one drone, a drone outside Ω or a NaN go to the
 full, vectorised computation. These tests put drones right at the bound (on both sides)
 and compare with the full computation bit for bit, on both scans (Python for a few
-pairs, numpy for many), and check the fallbacks and the batched baro noise. Real
-PyBullet for the plant (one small plant for the module, never stepped).
+pairs, numpy for many), and check the fallbacks; the neighbour guard's relative cap
+against the braking law by hand.
 """
 
 from __future__ import annotations
@@ -20,15 +20,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from chaoswarm.core.rng import Stream, rng_for
-from chaoswarm.mission.draw import prepare
-from chaoswarm.mission.scenario import scenario_from_dict
+from chaoswarm.core.airframes import load_airframe
 
 pytestmark = pytest.mark.physics
 
-sp = pytest.importorskip("sim3d.plant")
+sg = pytest.importorskip("sim3d.guards")
 
-REACTION_S = sp.GUARD_REACTION_S
+REACTION_S = sg.GUARD_REACTION_S
 #: two discs whose guard zones a drone at DOUBLE_XY approaches at once when it flies north
 DISCS = [((175.0, 220.0), 10.0), ((205.0, 220.0), 10.0), ((400.0, 100.0), 20.0)]
 DOUBLE_XY = (190.0, 200.0)
@@ -39,32 +37,16 @@ def _reach_m(f: float, a: float) -> float:
     return f * REACTION_S + f * f / (2.0 * a)
 
 
-@pytest.fixture(scope="module")
-def plant():  # type: ignore[no-untyped-def]
-    raw = {
-        "name": "fastpaths",
-        "seed": 4,
-        "territory": {
-            "outer": [[0.0, 0.0], [530.0, 0.0], [530.0, 400.0], [0.0, 400.0]],
-            "cell_size_m": 10.0,
-            "obstacles": [{"center_m": list(c), "radius_m": r} for c, r in DISCS],
-        },
-        "mission": {"duration_s": 1.0, "plant": "physics", "mode": "adaptive"},
-        "fleet": [
-            {
-                "model": "matrice300",
-                "count": 3,
-                "cruise_speed_mps": 12.0,
-                "scan_width_m": 40.0,
-                "battery_wh": 593.0,
-            }
-        ],
-        "physics": {"physics_hz": 240, "autopilot_hz": 48, "altitude_m": 30.0},
-        "gnss": {"preset": "consumer"},
-    }
-    p = sp.PhysicsPlant.from_spec(prepare(scenario_from_dict(raw)).plant_spec())
-    yield p
-    p.close()
+@pytest.fixture()
+def guard() -> sg.ObstacleGuard:
+    """The obstacle guard of three Matrice 300 on :data:`DISCS`."""
+    af = load_airframe("matrice300")
+    half_span = float(np.linalg.norm(af.rotor_pos_m, axis=1).max()) + af.rotor_radius_m
+    brake = sg.brake_budget_mps2(np.full(3, af.max_tilt_rad))
+    return sg.ObstacleGuard(
+        np.array([c for c, _ in DISCS]), np.array([r for _, r in DISCS]), np.full(3, half_span),
+        brake,
+    )  # fmt: skip
 
 
 def _unit(angle: float) -> np.ndarray:
@@ -92,23 +74,23 @@ def test_a_pair_beyond_the_bound_gets_an_exact_zero_and_inside_the_reach_a_cap(
     toward = np.array([[[1.0, 0.0]]])  # (1, 1, 2): the hazard is due east
     v_now = np.array([[f, 0.0]])
     v_cmd = (cmd_frac * f * _unit(side))[None]
-    bound = float(sp._stop_bound_m(np.array([f]), np.array([a]), reaction_s)[0])
+    bound = float(sg._stop_bound_m(np.array([f]), np.array([a]), reaction_s)[0])
     for gap in (np.nextafter(bound, np.inf), bound * (1.0 + 1e-12) + 1e-12):
-        v_allow = sp.braking_speed_mps(np.array([[gap]]), a, reaction_s)
-        out, hit = sp.cap_approach(v_cmd, toward, v_allow, v_now)
+        v_allow = sg.braking_speed_mps(np.array([[gap]]), a, reaction_s)
+        out, hit = sg.cap_approach(v_cmd, toward, v_allow, v_now)
         assert not hit[0]
         assert np.array_equal(out, v_cmd)
     if f > 1e-3:  # at rest nothing approaches
         inside = (f * reaction_s + f * f / (2.0 * a)) * (1.0 - 1e-6)
-        v_allow = sp.braking_speed_mps(np.array([[inside]]), a, reaction_s)
-        assert sp.cap_approach(v_now, toward, v_allow, v_now)[1][0]
+        v_allow = sg.braking_speed_mps(np.array([[inside]]), a, reaction_s)
+        assert sg.cap_approach(v_now, toward, v_allow, v_now)[1][0]
 
 
 def test_the_scalar_bound_equals_the_vectorised_one() -> None:
     f = np.array([0.0, 3.0, 12.0, 17.5])
     a = np.array([3.4, 3.4, 1.0, 7.0])
-    vec = sp._stop_bound_m(f, a, REACTION_S)
-    assert [sp._stop_bound_m(x, y, REACTION_S) for x, y in zip(f, a, strict=True)] == list(vec)
+    vec = sg._stop_bound_m(f, a, REACTION_S)
+    assert [sg._stop_bound_m(x, y, REACTION_S) for x, y in zip(f, a, strict=True)] == list(vec)
     assert np.all(vec > f * REACTION_S + f * f / (2.0 * a))
 
 
@@ -127,9 +109,9 @@ def test_cap_pairs_equals_the_dense_cap_with_at_most_one_correction_per_drone(se
     for i in range(n):
         if rng.random() < 0.8:
             v_allow[i, rng.integers(m)] = rng.uniform(-2.0, 6.0)
-    dense, hit = sp._cap_xy(v_cmd, ux, uy, v_allow, v_now)
+    dense, hit = sg._cap_xy(v_cmd, ux, uy, v_allow, v_now)
     ii, jj = np.nonzero(v_allow < 1e3)
-    capped = sp._cap_pairs(
+    capped = sg._cap_pairs(
         ii.tolist(),
         ux[ii, jj].tolist(),
         uy[ii, jj].tolist(),
@@ -145,16 +127,16 @@ def test_cap_pairs_equals_the_dense_cap_with_at_most_one_correction_per_drone(se
 
 def test_cap_pairs_leaves_two_corrections_and_nan_to_the_dense_form() -> None:
     v = [[0.0, 10.0]]
-    two = sp._cap_pairs([0, 0], [0.6, -0.6], [0.8, 0.8], [1.0, 1.0], v, None)
+    two = sg._cap_pairs([0, 0], [0.6, -0.6], [0.8, 0.8], [1.0, 1.0], v, None)
     assert two is None
-    assert sp._cap_pairs([0], [math.nan], [0.8], [1.0], v, None) is None
-    assert sp._cap_pairs([0], [0.0], [1.0], [20.0], v, None) == {}
+    assert sg._cap_pairs([0], [math.nan], [0.8], [1.0], v, None) is None
+    assert sg._cap_pairs([0], [0.0], [1.0], [20.0], v, None) == {}
 
 
 # --- the obstacle guard ----------------------------------------------------------------------
-def _guard_case(plant, rng: np.random.Generator, spread: float):  # type: ignore[no-untyped-def]
+def _guard_case(guard: sg.ObstacleGuard, rng: np.random.Generator, spread: float):  # type: ignore[no-untyped-def]
     """Three drones each at the bound (±spread, relative) of a random disc, flying at it."""
-    n = plant.n_drones
+    n = guard.hits.size
     pos = np.zeros((n, 3))
     pos[:, 2] = 30.0
     vel = np.zeros((n, 3))
@@ -164,9 +146,9 @@ def _guard_case(plant, rng: np.random.Generator, spread: float):  # type: ignore
         (cx, cy), _r = DISCS[j]
         f_cmd, f_now = rng.uniform(0.0, 14.0, 2)
         f = max(f_cmd, f_now)
-        gap = _reach_m(f, float(plant._guard_a[i])) * (1.0 + rng.uniform(-spread, spread))
+        gap = _reach_m(f, float(guard.brake_mps2[i])) * (1.0 + rng.uniform(-spread, spread))
         bearing = rng.uniform(-math.pi, math.pi)  # disc centre -> drone
-        d = plant._guard_r[i, j] + gap
+        d = guard.guard_r[i, j] + gap
         pos[i, :2] = (cx + d * math.cos(bearing), cy + d * math.sin(bearing))
         at_disc = bearing + math.pi
         track[i] = at_disc + rng.uniform(-0.4, 0.4)
@@ -181,38 +163,37 @@ def _guard_case(plant, rng: np.random.Generator, spread: float):  # type: ignore
 )
 @given(seed=st.integers(0, 2**32 - 1), spread=st.sampled_from([1e-12, 1e-9, 1e-6, 1e-2, 0.5]))
 def test_guard_fast_path_equals_the_full_computation_at_the_bound(
-    plant, monkeypatch, scan: str, seed: int, spread: float
+    guard, monkeypatch, scan: str, seed: int, spread: float
 ) -> None:  # type: ignore[no-untyped-def]
     if scan == "numpy":
-        monkeypatch.setattr(sp, "_SCALAR_PAIRS_MAX", 0)
-    pos, vel, track, speed = _guard_case(plant, np.random.default_rng(seed), spread)
-    plant._vel = vel
-    hits0 = plant._guard_hits.copy()
-    got = plant._guard(pos, track, speed)
-    fast_hits = plant._guard_hits - hits0
-    ref = plant._guard_dense(pos, sp._heading_velocity(track, speed), track, speed)
+        monkeypatch.setattr(sg, "_SCALAR_PAIRS_MAX", 0)
+    pos, vel, track, speed = _guard_case(guard, np.random.default_rng(seed), spread)
+    hits0 = guard.hits.copy()
+    got = guard.apply(pos, vel, track, speed)
+    fast_hits = guard.hits - hits0
+    ref = guard.dense(pos, vel, sg._heading_velocity(track, speed), track, speed)
     assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
-    assert np.array_equal(fast_hits, plant._guard_hits - hits0 - fast_hits)
+    assert np.array_equal(fast_hits, guard.hits - hits0 - fast_hits)
 
 
-def test_guard_two_discs_at_once_goes_to_the_full_computation(plant, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_guard_two_discs_at_once_goes_to_the_full_computation(guard, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     calls = []
-    dense = sp.PhysicsPlant._guard_dense
+    dense = sg.ObstacleGuard.dense
 
     def spy(self, *args):  # type: ignore[no-untyped-def]
         calls.append(1)
         return dense(self, *args)
 
-    monkeypatch.setattr(sp.PhysicsPlant, "_guard_dense", spy)
-    n = plant.n_drones
+    monkeypatch.setattr(sg.ObstacleGuard, "dense", spy)
+    n = guard.hits.size
     pos = np.tile([DOUBLE_XY[0], DOUBLE_XY[1], 30.0], (n, 1))
     pos[1:, 0] += [200.0, 300.0]  # the others far from every disc
-    plant._vel = np.zeros((n, 3))
+    vel = np.zeros((n, 3))
     track, speed = np.full(n, math.pi / 2), np.full(n, 12.0)  # north, between the discs
-    new_track, new_speed = plant._guard(pos, track, speed)
+    new_track, new_speed = guard.apply(pos, vel, track, speed)
     assert calls == [1]
     assert new_speed[0] < 12.0 and new_speed[1] == 12.0  # capped by both discs
-    ref = dense(plant, pos, sp._heading_velocity(track, speed), track, speed)
+    ref = dense(guard, pos, vel, sg._heading_velocity(track, speed), track, speed)
     assert np.array_equal(new_track, ref[0]) and np.array_equal(new_speed, ref[1])
 
 
@@ -264,26 +245,26 @@ def test_geofence_fast_path_equals_the_full_computation_at_the_bound(
     monkeypatch, scan: str, seed: int, spread: float, outside: bool, n: int
 ) -> None:  # type: ignore[no-untyped-def]
     if scan == "numpy":
-        monkeypatch.setattr(sp, "_SCALAR_PAIRS_MAX", 0)
-    segs = sp.BoundarySegments.from_polygon(U_SHAPE)
+        monkeypatch.setattr(sg, "_SCALAR_PAIRS_MAX", 0)
+    segs = sg.BoundarySegments.from_polygon(U_SHAPE)
     xy, vel, vel_now, a = _fence_case(segs, np.random.default_rng(seed), n, spread, outside)
     for now in (vel_now, None):
-        got = sp.geofence_velocity(xy, vel, segs, MARGIN_M, a, vel_now_mps=now)
-        ref = sp._geofence_dense(xy, vel, segs, MARGIN_M, a, REACTION_S, 2.0, 2.0, now)
+        got = sg.geofence_velocity(xy, vel, segs, MARGIN_M, a, vel_now_mps=now)
+        ref = sg._geofence_dense(xy, vel, segs, MARGIN_M, a, REACTION_S, 2.0, 2.0, now)
         assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
 
 
 @pytest.mark.parametrize("pairs_max", [0, 10**6])  # the numpy scan, the Python scan
 def test_geofence_pairs_are_the_components_bit_for_bit(monkeypatch, pairs_max: int) -> None:  # type: ignore[no-untyped-def]
     """Both scans return :meth:`BoundarySegments._components`' values for the kept pairs."""
-    monkeypatch.setattr(sp, "_SCALAR_PAIRS_MAX", pairs_max)
-    segs = sp.BoundarySegments.from_polygon(U_SHAPE)
+    monkeypatch.setattr(sg, "_SCALAR_PAIRS_MAX", pairs_max)
+    segs = sg.BoundarySegments.from_polygon(U_SHAPE)
     rng = np.random.default_rng(3)
     xy = np.array([p for p in rng.uniform(0, 300, (60, 2)) if segs.contains(p[None])[0]])[:8]
     vel = rng.normal(0.0, 30.0, xy.shape)  # fast: most pairs are kept
     a = np.full(xy.shape[0], 3.0)
     wx, wy, t, dist = segs._components(xy)
-    py = sp._fence_pairs(segs, xy, vel, None, vel.tolist(), None, a, MARGIN_M, REACTION_S)
+    py = sg._fence_pairs(segs, xy, vel, None, vel.tolist(), None, a, MARGIN_M, REACTION_S)
     assert len(py[0]) > 10
     for i, ex, ey, d in zip(*py, strict=True):
         j = int(np.flatnonzero((wx[i] == ex) & (wy[i] == ey))[0])
@@ -292,17 +273,17 @@ def test_geofence_pairs_are_the_components_bit_for_bit(monkeypatch, pairs_max: i
 
 def test_geofence_corner_goes_to_the_full_computation(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     calls = []
-    dense = sp._geofence_dense
+    dense = sg._geofence_dense
 
     def spy(*args):  # type: ignore[no-untyped-def]
         calls.append(1)
         return dense(*args)
 
-    monkeypatch.setattr(sp, "_geofence_dense", spy)
-    segs = sp.BoundarySegments.from_polygon(Polygon([(0, 0), (100, 0), (100, 100), (0, 100)]))
+    monkeypatch.setattr(sg, "_geofence_dense", spy)
+    segs = sg.BoundarySegments.from_polygon(Polygon([(0, 0), (100, 0), (100, 100), (0, 100)]))
     xy = np.array([[94.0, 94.0], [50.0, 50.0]])  # one drone in the NE corner
     vel = np.array([[8.0, 8.0], [1.0, 0.0]])  # flying into it
-    out, hit = sp.geofence_velocity(xy, vel, segs, MARGIN_M, np.full(2, 3.0))
+    out, hit = sg.geofence_velocity(xy, vel, segs, MARGIN_M, np.full(2, 3.0))
     assert calls == [1]
     assert hit.tolist() == [True, False] and np.all(out[0] < vel[0])
     ref = dense(xy, vel, segs, MARGIN_M, np.full(2, 3.0), REACTION_S, 2.0, 2.0, None)
@@ -310,7 +291,7 @@ def test_geofence_corner_goes_to_the_full_computation(monkeypatch) -> None:  # t
 
 
 def test_contains_is_shapely_contains_xy_including_the_boundary() -> None:
-    segs = sp.BoundarySegments.from_polygon(U_SHAPE)
+    segs = sg.BoundarySegments.from_polygon(U_SHAPE)
     rng = np.random.default_rng(5)
     pts = np.vstack([rng.uniform(-10, 310, (200, 2)), segs.start_m, [[45.0, 40.0], [150, 80]]])
     expect = shapely.contains_xy(U_SHAPE, pts[:, 0], pts[:, 1])
@@ -318,12 +299,65 @@ def test_contains_is_shapely_contains_xy_including_the_boundary() -> None:
     assert not segs.contains(np.array([[45.0, 40.0]]))[0]  # in the hole
 
 
-# --- the baro noise --------------------------------------------------------------------------
-def test_batched_baro_noise_is_the_per_step_draws(plant) -> None:  # type: ignore[no-untyped-def]
-    """Two and a half blocks of the batched noise equal one (n,) draw per autopilot step."""
-    plant._baro_rng = rng_for(int(plant._spec.seed), Stream.GNSS, 1)
-    plant._baro_block, plant._baro_row = np.empty((0, plant.n_drones)), 0
-    expect = rng_for(int(plant._spec.seed), Stream.GNSS, 1)
-    for _ in range(int(2.5 * plant.autopilot_hz)):
-        want = sp.BARO_SIGMA_M * expect.standard_normal(plant.n_drones)
-        assert np.array_equal(plant._baro_noise(), want)
+# --- the neighbour guard ---------------------------------------------------------------------
+def test_neighbour_relative_cap_matches_the_braking_law_by_hand() -> None:
+    """Drone 0 at the origin, its neighbour reported 40 m east closing at 5 m/s: the east
+    component of a 12 m/s command at 30° is capped to V(gap) − 5 (the relative law), the
+    north component is kept; already flying east at 12 m/s it brakes first (2 v_allow − u);
+    a report 0.5 s old is extrapolated along its velocity."""
+    half_span, a = 1.0, 3.0
+    nbr = sg.NeighbourGuard(np.full(2, half_span), np.full(2, a), 0.0)
+
+    def fly(report_x: float, t_report_s: float, vel_now: float) -> tuple[float, float]:
+        nbr.views = [([0.0, t_report_s], [[0.0, 0.0], [report_x, 0.0]],
+                      [[0.0, 0.0], [-5.0, 0.0]], [True, True]), None]  # fmt: skip
+        nav_pos = np.array([[0.0, 0.0, 30.0], [report_x, 0.0, 30.0]])
+        nav_vel = np.array([[vel_now, 0.0, 0.0], [-5.0, 0.0, 0.0]])
+        track, speed = nbr.apply(
+            0.5, [True, True], nav_pos, nav_vel, np.array([math.radians(30.0), math.pi]),
+            np.array([12.0, 5.0]),
+        )  # fmt: skip
+        return speed[0] * math.cos(track[0]), speed[0] * math.sin(track[0])
+
+    assert 40.0 - 2 * half_span - sg.NEIGHBOUR_MARGIN_M == 35.0  # the gap, m
+    # V = a (sqrt(t_r^2 + 2 gap / a) - t_r) = 3 (sqrt(0.36 + 70 / 3) - 0.6) ≈ 12.80 m/s
+    v_allow = 3.0 * (math.sqrt(0.36 + 70.0 / 3.0) - 0.6) - 5.0
+    assert v_allow == pytest.approx(7.8027, abs=1e-4)
+    vx, vy = fly(40.0, 0.5, 0.0)
+    assert vx == pytest.approx(v_allow, abs=1e-9) and vy == pytest.approx(6.0, abs=1e-9)
+    vx, _ = fly(40.0, 0.5, 12.0)  # already closing at 12 + 5 relative: brake first
+    assert vx == pytest.approx(2 * v_allow - 12.0, abs=1e-9)
+    vx, _ = fly(42.5, 0.0, 0.0)  # reported 0.5 s ago at 42.5 m: now at 40 m
+    assert vx == pytest.approx(v_allow, abs=1e-9)
+    assert nbr.hits.tolist() == [3, 0]
+
+
+def test_neighbour_guard_arms_only_when_a_pair_can_meet() -> None:
+    """Two drones 500 m apart at 10 m/s cannot meet in a 0.1 s tick; 20 m apart they can;
+    a stale relayed report arms it whatever the distance; one flying drone never does."""
+    nbr = sg.NeighbourGuard(np.full(2, 1.0), np.full(2, 3.0), 0.0)
+    fresh = ([1.0, 1.0], [[0.0, 0.0], [500.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]], [True, True])
+    nbr.views = [fresh, fresh]
+    v = np.full(2, 10.0)
+    nbr.arm(1.0, [0, 1], v, np.array([[0.0, 0.0], [500.0, 0.0]]), 0.1)
+    assert not nbr.armed
+    nbr.arm(1.0, [0, 1], v, np.array([[0.0, 0.0], [20.0, 0.0]]), 0.1)
+    assert nbr.armed
+    nbr.arm(2.5, [0, 1], v, np.array([[0.0, 0.0], [500.0, 0.0]]), 0.1)  # reports 1.5 s old
+    assert nbr.armed
+    nbr.arm(2.5, [0], v, np.array([[0.0, 0.0], [20.0, 0.0]]), 0.1)
+    assert not nbr.armed
+
+
+def test_obstacle_guard_arms_only_near_a_disc(guard) -> None:  # type: ignore[no-untyped-def]
+    far = np.array([[450.0, 350.0, 30.0]] * 3)
+    guard.arm(far, np.full(3, 12.0), 0.1)
+    assert not guard.armed
+    near = far.copy()
+    near[1, :2] = (400.0, 100.0 + guard.guard_r[1, 2] + 5.0)  # 5 m off disc 2's guard zone
+    guard.arm(near, np.full(3, 12.0), 0.1)
+    assert guard.armed
+    off = sg.ObstacleGuard(guard.center_m, guard.radius_m, np.ones(3), guard.brake_mps2,
+                           enabled=False)  # fmt: skip
+    off.arm(near, np.full(3, 12.0), 0.1)
+    assert not off.armed

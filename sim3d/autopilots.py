@@ -1,0 +1,167 @@
+"""The fleet's onboard flight control: one vectorised cascade per airframe model, and the
+wind estimators.
+
+:class:`autopilot.wind_estimator.WindEstimator` is fed z = v_ground,nav − v_air, v_air
+inverted from the thrust/drag balance; it updates once per new GNSS fix (the only new
+information about v_ground; at the autopilot rate for a ``perfect`` receiver). The
+cascade turns the ground track to fly into a yaw setpoint with the crab angle and feeds
+drag forward on the air velocity; with ``autopilot.crab_compensation = false`` it takes
+the wind as zero (its ground-velocity integrator then absorbs the wind alone).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, CascadeState, EstimatedState
+from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
+from chaoswarm.core.airframes import G_MPS2, Airframe
+from chaoswarm.core.fleet import Fleet
+
+from .flight_test import designed_gains
+from .navigation import Navigation, TrueState
+from .vehicle_adapter import vehicle_params
+
+__all__ = ["WIND_MIN_AIRSPEED_MPS", "WIND_Q", "WIND_R", "Autopilots"]
+
+WIND_Q = 0.05  #: wind random-walk intensity of the estimator, (m/s)²/s
+WIND_R = 1.0  #: variance of z = v_ground − v_air, (m/s)²
+WIND_MIN_AIRSPEED_MPS = 1.0  #: below this airspeed the drag is too small to invert
+
+
+@dataclass(slots=True)
+class _Group:
+    """Drones of one airframe model: one vectorised cascade."""
+
+    model: str
+    idx: NDArray[np.intp] | slice  #: which drones (a slice when the group is the whole fleet)
+    n_rotors: int
+    cascade: Cascade
+    state: CascadeState | None
+    mass_kg: float
+    drag_xy: float
+    min_drag_n: float
+
+
+class Autopilots:
+    """The cascades of every drone (grouped by model), their outputs and the wind estimate.
+
+    Parameters
+    ----------
+    fleet, airframes
+        The fleet and each drone's airframe.
+    autopilot_hz
+        The autopilot rate (gains are designed for it), Hz.
+    crab_compensation
+        The scenario's ``autopilot.crab_compensation``.
+    fix_period_s
+        GNSS fix period (the estimator's update period), s.
+    """
+
+    def __init__(
+        self,
+        fleet: Fleet,
+        airframes: Sequence[Airframe],
+        autopilot_hz: int,
+        crab_compensation: bool,
+        fix_period_s: float,
+    ) -> None:
+        n = fleet.n
+        self._dt_ap = 1.0 / autopilot_hz
+        self.groups: list[_Group] = []
+        models = list(dict.fromkeys(fleet.model))
+        k_max = max(af.n_rotors for af in airframes)
+        #: (n, k) rotor speed command, rad/s (hover at the start)
+        self.rotor_cmd = np.zeros((n, k_max))
+        for model in models:
+            members = np.flatnonzero(np.array([m == model for m in fleet.model]))
+            af = airframes[int(members[0])]
+            config = CascadeConfig(
+                crab_compensation=bool(crab_compensation),
+                max_yaw_rate_radps=float(np.min(fleet.max_turn_rate_radps[members])),
+            )
+            cascade = Cascade.build(vehicle_params(af), designed_gains(model, autopilot_hz), config)
+            idx: NDArray[np.intp] | slice = slice(None) if len(models) == 1 else members
+            self.rotor_cmd[members, : af.n_rotors] = cascade.hover_rotor_speed_radps(members.size)
+            drag = af.drag_coeff_xy_n_per_mps2
+            min_drag = drag * WIND_MIN_AIRSPEED_MPS**2
+            self.groups.append(
+                _Group(model, idx, af.n_rotors, cascade, None, af.mass_kg, drag, min_drag)
+            )
+        self.thrust_world = np.zeros((n, 3))  #: (n, 3) commanded thrust (world frame), N
+        self.thrust_world[:, 2] = [af.mass_kg * G_MPS2 for af in airframes]
+        self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
+        self.estimator = WindEstimator(n, fix_period_s, q=WIND_Q, r=WIND_R)
+        self._prev_vel = np.zeros((n, 3))
+        #: the (track, speed) flown after the guards, (n,) rad and m/s
+        self.fly_track, self.fly_speed = np.zeros(n), np.zeros(n)
+
+    def start(self, nav: Navigation, truth: TrueState) -> None:
+        """The cascades' initial states from the first navigation solution."""
+        for g in self.groups:
+            g.state = g.cascade.initial_state(self._estimated(g, nav, truth))
+        self._prev_vel = truth.vel.copy()
+
+    @staticmethod
+    def _estimated(g: _Group, nav: Navigation, truth: TrueState) -> EstimatedState:
+        s = g.idx
+        return EstimatedState(nav.pos[s], nav.vel[s], truth.rot[s], truth.omega_b[s])
+
+    def estimate_wind(
+        self, vel: NDArray[np.float64], nav: Navigation, alive: NDArray[np.bool_]
+    ) -> None:
+        """Update the wind estimate of the drones with a new fix (z = v_ground,nav − v_air).
+
+        ``vel``: (n, 3) true velocity now, m/s (the IMU's acceleration over the autopilot
+        period); ``alive``: (n,) drones that still fly.
+        """
+        if nav.any_fresh:
+            accel = (vel - self._prev_vel) / self._dt_ap
+            n = vel.shape[0]
+            v_air = np.zeros((n, 2))
+            ok = np.zeros(n, dtype=bool)
+            for g in self.groups:
+                v_air[g.idx], ok[g.idx] = air_velocity_from_thrust(
+                    self.thrust_world[g.idx],
+                    accel[g.idx],
+                    g.mass_kg,
+                    g.drag_xy,
+                    min_drag_n=g.min_drag_n,
+                )
+            valid = ok & nav.fresh & alive
+            self.estimator.update(nav.vel[:, :2], v_air, valid)
+            nav.fresh[:] = False
+            nav.any_fresh = False
+        self._prev_vel = vel
+
+    def fly(
+        self,
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+        alt: NDArray[np.float64],
+        nav: Navigation,
+        truth: TrueState,
+    ) -> None:
+        """One autopilot step of every cascade on the (n,) track (rad), speed (m/s) and
+        altitude (m) to fly: sets :attr:`rotor_cmd` and :attr:`thrust_world`."""
+        self.fly_track, self.fly_speed = track, speed
+        wind_est = self.estimator.estimate_mps
+        for g in self.groups:
+            s = g.idx
+            cmd = CascadeCommand(track[s], speed[s], alt[s])
+            out, g.state = g.cascade.step(
+                g.state,  # type: ignore[arg-type]  # set by start()
+                self._estimated(g, nav, truth),
+                cmd,
+                wind_est[s],
+                self._dt_ap,
+            )
+            if isinstance(s, slice):
+                self.rotor_cmd[:, : g.n_rotors] = out.rotor_speed_radps
+            else:
+                self.rotor_cmd[s, : g.n_rotors] = out.rotor_speed_radps
+            self.thrust_world[s] = out.thrust_world_n

@@ -1,0 +1,1077 @@
+"""The onboard guards: obstacle guard, geofence and neighbour guard (collision prevention).
+
+Each guard caps the commanded ground velocity's approach toward a hazard at the speed the
+drone can still kill before its margin (:func:`braking_speed_mps`, :func:`cap_approach`),
+keeping the tangential part (the slide along the hazard):
+
+* :class:`ObstacleGuard`: the obstacle discs, seen by a range sensor (true geometry);
+* :class:`Geofence`: Ω's outline and hole rings (:func:`geofence_velocity` on
+  :class:`BoundarySegments`), on the navigation solution;
+* :class:`NeighbourGuard`: the other drones as moving discs, from the relayed telemetry.
+
+Each is *armed* once per mission tick only when some drone can reach its hazard during
+the tick (a provable bound), and then applied at every autopilot step. The obstacle guard
+and the geofence scan the few (drone, hazard) pairs a stopping-distance bound keeps
+(:func:`_stop_bound_m`) in plain Python floats, bit-identical to the dense numpy form,
+which stays as their fallback (a corner, a drone outside Ω, many pairs): at three drones
+the scalar scan is ~3x cheaper than the dense one, measured at ~0.5 s of a ~2.5 s
+``bench/sitl_speed.py`` mission.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+__all__ = [
+    "GEOFENCE_MARGIN_M",
+    "GUARD_BRAKE_FRACTION",
+    "GUARD_MARGIN_M",
+    "GUARD_REACTION_S",
+    "NEIGHBOUR_MARGIN_M",
+    "BoundarySegments",
+    "Geofence",
+    "NeighbourGuard",
+    "ObstacleGuard",
+    "braking_speed_mps",
+    "cap_approach",
+    "geofence_velocity",
+]
+
+GUARD_MARGIN_M = 3.0  #: obstacle guard: keep this much air between the airframe and a disc
+GUARD_REACTION_S = 0.6  #: guard: reaction time assumed before braking (velocity-loop lag)
+GUARD_BRAKE_FRACTION = 0.5  #: guard: braking uses this share of g·tan(max_tilt)
+GEOFENCE_MARGIN_M = 2.0  #: geofence: stop this far inside Ω (+ 3σ of the nav error)
+GEOFENCE_RETURN_S = 2.0  #: geofence: inside the margin, pull back at (depth / this), ...
+GEOFENCE_RETURN_MAX_MPS = 2.0  #: ... at most this fast
+NEIGHBOUR_MARGIN_M = 3.0  #: neighbour guard: air kept between two airframes (+ 3√2 σ_nav)
+NEIGHBOUR_ARM_SLACK_M = 5.0  #: neighbour guard arming: slack for telemetry age (+ 6√2 σ_nav)
+NEIGHBOUR_STALE_S = 1.0  #: neighbour guard: arm every tick while a relayed report is older
+#: Slack of the guard's and the fence's skip test (:func:`_stop_bound_m`): relative, and m.
+#: A (drone, hazard) pair farther than its stopping distance grown by this much provably
+#: gets an exactly zero correction from the full computation (see :func:`_stop_bound_m`).
+_SKIP_REL = 1e-9
+_SKIP_ABS_M = 1e-6
+#: Up to this many (drone, hazard) pairs the guard and the fence scan them in plain Python
+#: (~0.3 µs a pair); beyond, numpy's fixed ~15 µs of calls is the cheaper scan.
+_SCALAR_PAIRS_MAX = 64
+#: ``shapely.contains_xy`` minus its Python wrapper (argument juggling and a ``prepare``
+#: call per call, ~3 µs of the ~4 µs at three drones); the wrapper's body is this ufunc.
+_contains_xy = getattr(getattr(shapely, "lib", None), "contains_xy", shapely.contains_xy)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class BoundarySegments:
+    """The straight segments of Ω's outline and hole rings, for the geofence.
+
+    Precomputed once per territory: segment j runs from ``start_m[j]`` to
+    ``start_m[j] + delta_m[j]``. Zero-length segments are dropped. Every vertex is the end
+    of exactly one segment and the start of the next (the rings are closed), which
+    :func:`geofence_velocity` uses to avoid counting a vertex twice. The polygon itself
+    (prepared) answers the inside test.
+    """
+
+    start_m: NDArray[np.float64]  #: (s, 2) segment start points, m
+    delta_m: NDArray[np.float64]  #: (s, 2) end − start, m
+    len2_m2: NDArray[np.float64]  #: (s,) squared lengths, m²
+    polygon: Any  #: the shapely polygon (prepared), for :meth:`contains`
+    #: contiguous (ax, ay, dx, dy, 1/len²), each (s,): the hot loop's operands
+    _cols: tuple[NDArray[np.float64], ...] = field(init=False, repr=False, compare=False)
+    #: the same per segment, as Python floats, for the scalar scan of a few drones
+    _rows: tuple[tuple[float, float, float, float, float], ...] = field(
+        init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        a, d = self.start_m, self.delta_m
+        cols = (a[:, 0], a[:, 1], d[:, 0], d[:, 1], 1.0 / self.len2_m2)
+        object.__setattr__(self, "_cols", tuple(np.ascontiguousarray(c) for c in cols))
+        object.__setattr__(self, "_rows", tuple(map(tuple, np.column_stack(cols).tolist())))
+
+    @classmethod
+    def from_polygon(cls, polygon: Any) -> BoundarySegments:
+        """Segments of a shapely polygon's exterior and interior rings (holes)."""
+        starts, deltas = [], []
+        for ring in (polygon.exterior, *polygon.interiors):
+            xy = np.asarray(ring.coords, dtype=np.float64)[:, :2]  # closed: last == first
+            d = np.diff(xy, axis=0)
+            keep = np.hypot(d[:, 0], d[:, 1]) > 1e-9
+            starts.append(xy[:-1][keep])
+            deltas.append(d[keep])
+        a = np.concatenate(starts).reshape(-1, 2)
+        d = np.concatenate(deltas).reshape(-1, 2)
+        shapely.prepare(polygon)
+        return cls(a, d, np.einsum("sj,sj->s", d, d), polygon)
+
+    def nearest(
+        self, xy_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Nearest point of every segment to every position.
+
+        Parameters
+        ----------
+        xy_m
+            (n, 2) positions, m.
+
+        Returns
+        -------
+        to_wall_m, t, dist_m
+            (n, s, 2) vector from each position to its nearest point on each segment, m;
+            (n, s) that point's parameter along the segment in [0, 1]; (n, s) distances, m.
+        """
+        wx, wy, t, dist = self._components(xy_m)
+        return np.stack([wx, wy], axis=-1), t, dist
+
+    def _components(
+        self, xy_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`nearest` as (n, s) components wx, wy, t, dist (no (n, s, 2) temporaries)."""
+        ax, ay, dx, dy, inv = self._cols
+        rx = xy_m[:, 0:1] - ax
+        ry = xy_m[:, 1:2] - ay
+        t = rx * dx
+        t += ry * dy
+        t *= inv
+        np.maximum(t, 0.0, out=t)  # = np.clip(t, 0, 1) without its dispatch overhead
+        np.minimum(t, 1.0, out=t)
+        wx = t * dx
+        wx -= rx
+        wy = t * dy
+        wy -= ry
+        return wx, wy, t, np.hypot(wx, wy)
+
+    def distance_m(self, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n,) distance from each position to the nearest boundary point, m."""
+        return self._components(xy_m)[3].min(axis=1)
+
+    def contains(self, xy_m: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(n,) whether each position is strictly inside Ω (in a hole or on the outline: not).
+
+        ``shapely.contains_xy`` on the prepared polygon (its ufunc, called directly):
+        vectorised over the points, and a fraction of a numpy crossing-number test's cost
+        at a few drones.
+        """
+        return _contains_xy(self.polygon, xy_m[:, 0], xy_m[:, 1])
+
+    def outside_m(self, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n,) distance outside Ω, m (0 for a position inside)."""
+        inside = self.contains(xy_m)
+        out = np.zeros(inside.shape)
+        if not inside.all():
+            out[~inside] = self.distance_m(xy_m[~inside])
+        return out
+
+
+def braking_speed_mps(
+    gap_m: NDArray[np.float64], brake_mps2: NDArray[np.float64] | float, reaction_s: float
+) -> NDArray[np.float64]:
+    """Largest approach speed that can still be killed within ``gap_m`` (0 for gap ≤ 0).
+
+    d = v t_r + v² / (2 a)  ⇒  v = a (√(t_r² + 2 d / a) − t_r); shapes broadcast.
+    """
+    a = np.asarray(brake_mps2, dtype=np.float64)
+    g = np.maximum(gap_m, 0.0)
+    return a * (np.sqrt(reaction_s * reaction_s + 2.0 * g / a) - reaction_s)
+
+
+def cap_approach(
+    vel_cmd_mps: NDArray[np.float64],
+    toward: NDArray[np.float64],
+    v_allow_mps: NDArray[np.float64],
+    vel_now_mps: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Remove from each command the approach speed toward each hazard beyond its limit.
+
+    The component along ``toward`` above ``v_allow_mps`` is taken out; the rest of the
+    command (the slide along the hazard) is kept. The corrections of several hazards
+    are summed (exact for orthogonal ones, conservative otherwise).
+
+    *Brake first*: the cascade shares its tilt between braking and the tangential part
+    of a command, so a drone that already approaches faster than allowed (u > v_allow,
+    from ``vel_now_mps``: after a turn of the engine's command, the velocity lags the
+    command by ~0.5 s) brakes too softly if the command only asks for v_allow. The limit
+    is then lowered to 2 v_allow − u (the velocity error doubled), so the braking share
+    of the acceleration grows with the overspeed.
+
+    Parameters
+    ----------
+    vel_cmd_mps
+        (n, 2) commanded ground velocities, m/s.
+    toward
+        (n, m, 2) unit vectors from each drone toward each hazard.
+    v_allow_mps
+        (n, m) largest approach speed allowed toward each hazard, m/s (inf: no limit).
+    vel_now_mps
+        (n, 2) current velocities (None: the cap uses the command alone).
+
+    Returns
+    -------
+    vel, hit
+        (n, 2) velocities to fly; (n,) whether the command was changed.
+    """
+    return _cap_xy(vel_cmd_mps, toward[..., 0], toward[..., 1], v_allow_mps, vel_now_mps)
+
+
+def _cap_xy(
+    vel_cmd_mps: NDArray[np.float64],
+    ux: NDArray[np.float64],
+    uy: NDArray[np.float64],
+    v_allow_mps: NDArray[np.float64],
+    vel_now_mps: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`cap_approach` on the (n, m) components of ``toward`` (the hot-loop form)."""
+    if ux.shape[1] == 0:
+        return vel_cmd_mps, np.zeros(ux.shape[0], dtype=bool)
+    vx, vy = vel_cmd_mps[:, 0:1], vel_cmd_mps[:, 1:2]
+    if vel_now_mps is not None:
+        u = ux * vel_now_mps[:, 0:1]
+        u += uy * vel_now_mps[:, 1:2]
+        v_allow_mps = np.where(u > v_allow_mps, 2.0 * v_allow_mps - u, v_allow_mps)
+    excess = ux * vx
+    excess += uy * vy
+    excess -= v_allow_mps
+    np.maximum(excess, 0.0, out=excess)
+    hit = excess.max(axis=1) > 0.0
+    if not hit.any():
+        return vel_cmd_mps, hit
+    out = np.empty_like(vel_cmd_mps)
+    out[:, 0] = vel_cmd_mps[:, 0] - np.einsum("nm,nm->n", excess, ux)
+    out[:, 1] = vel_cmd_mps[:, 1] - np.einsum("nm,nm->n", excess, uy)
+    return out, hit
+
+
+def _heading_velocity(
+    track: NDArray[np.float64], speed: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(n, 2) ground velocity speed · (cos track, sin track), m/s, without column_stack."""
+    v = np.empty((track.shape[0], 2))
+    np.cos(track, out=v[:, 0])
+    np.sin(track, out=v[:, 1])
+    v *= speed[:, None]
+    return v
+
+
+def _stop_bound_m(
+    fast_mps: NDArray[np.float64], brake_mps2: NDArray[np.float64], reaction_s: float
+) -> NDArray[np.float64]:
+    """(n,) a conservative stopping distance f t_r + f² / (2 a) from speed ``fast_mps``, m.
+
+    The skip test of the guard and the fence: a hazard whose gap (distance left to its
+    margin) exceeds this bound, with ``fast_mps`` ≥ both |commanded| and |current| speed,
+    gets no correction. Why exactly none: the allowed approach speed
+    :func:`braking_speed_mps` is the inverse of f ↦ f t_r + f² / (2 a), so at a gap
+    beyond the stopping distance it exceeds f, and neither the brake-first rule
+    (u ≤ |v_now| < v_allow) nor the cap (û · v_cmd ≤ |v_cmd| < v_allow) can bind. The
+    slack (relative :data:`_SKIP_REL`, absolute :data:`_SKIP_ABS_M`) makes that hold in
+    floating point too: it puts v_allow above f by ≳ 1e-9 f, orders of magnitude above
+    the few-ulp round-off of the dot products and of the square root, so the full
+    computation's ``max(excess, 0)`` is an exact 0 for every skipped pair (tested near
+    the bound in tests/test_plant_fastpaths.py).
+    """
+    reach = fast_mps * reaction_s + fast_mps * fast_mps / (2.0 * brake_mps2)
+    reach *= 1.0 + _SKIP_REL
+    reach += _SKIP_ABS_M
+    return reach
+
+
+def _cap_pairs(
+    drone: list[int],
+    ux: list[float],
+    uy: list[float],
+    v_allow: list[float],
+    vel_cmd: list[list[float]],
+    vel_now: list[list[float]] | None,
+) -> dict[int, tuple[float, float]] | None:
+    """:func:`_cap_xy` on a sparse list of (drone, hazard) pairs, in plain Python floats.
+
+    The guard and the fence skip the pairs their bound (:func:`_stop_bound_m`) proves
+    inert; at three drones a handful of pairs remain, and scalar arithmetic on them costs
+    a fraction of the two dozen numpy calls of the dense form. Every operation is the
+    dense form's, in its order, on IEEE doubles, so the values are bit-identical.
+
+    Parameters
+    ----------
+    drone
+        (p,) drone index of each pair, non-decreasing (``np.nonzero`` order).
+    ux, uy
+        (p,) unit vector from the drone toward the hazard.
+    v_allow
+        (p,) largest approach speed allowed, m/s.
+    vel_cmd, vel_now
+        (n, ≥ 2) commanded and current velocities, m/s, as nested lists (``vel_now``
+        None: the cap uses the command alone).
+
+    Returns
+    -------
+    dict or None
+        Drone → its capped (v_x, v_y), for the drones whose command changed; None when a
+        drone needs two or more corrections (or a value is NaN). The dense form sums
+        the corrections with ``np.einsum``, whose summation order (SIMD lanes, possibly
+        fused multiply-adds) depends on the platform: one nonzero term is exact in any
+        order, two or more are left to the dense form so the result stays identical.
+    """
+    corr: dict[int, tuple[float, float]] = {}
+    for i, ex, ey, va in zip(drone, ux, uy, v_allow, strict=True):
+        if vel_now is not None:  # brake first (see cap_approach)
+            nx, ny = vel_now[i][0], vel_now[i][1]
+            u = ex * nx + ey * ny
+            if u > va:
+                va = 2.0 * va - u
+        vx, vy = vel_cmd[i][0], vel_cmd[i][1]
+        excess = max(ex * vx + ey * vy - va, 0.0)
+        if excess > 0.0:
+            if i in corr:
+                return None
+            # + 0.0: the dense sum starts from +0.0, so a -0.0 product comes out +0.0 there
+            corr[i] = (excess * ex + 0.0, excess * ey + 0.0)
+        elif excess != 0.0:
+            return None  # NaN: the dense form decides what it means
+    return {i: (vel_cmd[i][0] - cx, vel_cmd[i][1] - cy) for i, (cx, cy) in corr.items()}
+
+
+def _capped_track_speed(
+    capped: dict[int, tuple[float, float]],
+    track: NDArray[np.float64],
+    speed: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`_track_speed` for the drones in ``capped`` (drone → capped (v_x, v_y), m/s).
+
+    Returns new (n,) track (rad) and speed (m/s) arrays and (n,) which drones changed.
+    Per capped drone, numpy's hypot and arctan2 on scalars: the same loops as on arrays
+    (not :mod:`math`'s, which round differently), minus the whole-fleet temporaries.
+    """
+    new_track, new_speed = track.copy(), speed.copy()
+    hit = np.zeros(track.shape[0], dtype=bool)
+    for i, (vx, vy) in capped.items():
+        s = np.hypot(vx, vy)
+        new_speed[i] = s
+        if s > 1e-6:  # below 1 µm/s the direction is noise: keep the commanded track
+            new_track[i] = np.arctan2(vy, vx)
+        hit[i] = True
+    return new_track, new_speed, hit
+
+
+def _track_speed(
+    v: NDArray[np.float64],
+    hit: NDArray[np.bool_],
+    track: NDArray[np.float64],
+    speed: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(n,) track (rad) and speed (m/s) of the velocities ``v`` (n, 2) where ``hit``.
+
+    A velocity below 1 µm/s keeps the commanded track (its direction is noise).
+    """
+    new_speed = np.hypot(v[:, 0], v[:, 1])
+    new_track = np.where(new_speed > 1e-6, np.arctan2(v[:, 1], v[:, 0]), track)
+    return np.where(hit, new_track, track), np.where(hit, new_speed, speed)
+
+
+def geofence_velocity(
+    xy_m: NDArray[np.float64],
+    vel_mps: NDArray[np.float64],
+    segments: BoundarySegments,
+    margin_m: float,
+    brake_mps2: NDArray[np.float64],
+    *,
+    reaction_s: float = 0.6,
+    return_s: float = 2.0,
+    return_max_mps: float = 2.0,
+    vel_now_mps: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Cap each drone's velocity toward Ω's boundary so that it can stop ``margin_m`` inside.
+
+    Like the obstacle guard, per boundary segment: the component of the commanded
+    ground velocity toward the segment's nearest point is limited to the braking speed
+    of the distance left to the margin (:func:`braking_speed_mps`); the tangential part
+    is kept, so the drone slides along the boundary (the grid plant's slide-along).
+    Inside the margin band (or outside Ω) the limit turns negative, gap / ``return_s``
+    (at most ``return_max_mps``): the command is pulled back toward the margin line.
+
+    Choices: a drone inside Ω is held off every segment near it (a segment whose nearest
+    point is its start vertex is skipped: the previous segment, which ends there, already
+    holds that vertex); a drone outside Ω (an overshoot, or a nav error) is only pulled
+    back across the nearest segment (the others' nearest points are no walls it can hit).
+
+    Parameters
+    ----------
+    xy_m
+        (n, 2) positions the fence believes (the navigation solution), m.
+    vel_mps
+        (n, 2) commanded ground velocities, m/s.
+    segments
+        Ω's boundary.
+    margin_m
+        Distance from the boundary at which the drone should be stopped, m.
+    brake_mps2
+        (n,) braking deceleration budget per drone, m/s².
+    reaction_s, return_s, return_max_mps
+        Reaction time before braking, s; time constant and speed cap of the pull-back.
+    vel_now_mps
+        (n, 2) current (navigation) velocities for :func:`cap_approach`'s brake-first
+        rule; None: the command alone.
+
+    Returns
+    -------
+    vel, hit
+        (n, 2) velocities to fly, m/s; (n,) which drones' commands were changed.
+
+    Notes
+    -----
+    Fast path, bit-identical to the full computation (:func:`_geofence_dense`): the
+    (drone, segment) pairs beyond the drone's stopping distance are skipped
+    (:func:`_fence_pairs`, :func:`_stop_bound_m`) and the rest capped in Python floats
+    (:func:`_cap_pairs`); a drone outside Ω or held by two walls at once (a corner) takes
+    the full computation.
+    """
+    inside = segments.contains(xy_m)
+    a = np.asarray(brake_mps2, dtype=np.float64)
+    if a.shape != inside.shape:  # broadcast_to costs ~10 µs a call even when it is a no-op
+        a = np.broadcast_to(a, inside.shape)
+    if not inside.all():  # an overshoot or a nav error (rare): the full computation
+        return _geofence_dense(
+            xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
+        )
+    capped = _geofence_sparse(
+        xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
+    )
+    if capped is None:  # two walls capping one drone (a corner): the full computation
+        return _geofence_dense(
+            xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
+        )
+    hit = np.zeros(inside.shape, dtype=bool)
+    if not capped:
+        return vel_mps, hit
+    out = vel_mps.copy()
+    for i, vxy in capped.items():
+        out[i] = vxy
+        hit[i] = True
+    return out, hit
+
+
+def _geofence_sparse(
+    xy_m: NDArray[np.float64],
+    vel_mps: NDArray[np.float64],
+    segments: BoundarySegments,
+    margin_m: float,
+    a: NDArray[np.float64],
+    reaction_s: float,
+    return_s: float,
+    return_max_mps: float,
+    vel_now_mps: NDArray[np.float64] | None,
+) -> dict[int, tuple[float, float]] | None:
+    """:func:`geofence_velocity` for drones all inside Ω, on the pairs the bound keeps.
+
+    Same arguments as :func:`_geofence_dense`; returns :func:`_cap_pairs`'s result
+    (drone → capped (v_x, v_y), m/s; None: a corner, left to the full computation).
+    """
+    vel_l = vel_mps.tolist()
+    now_l = None if vel_now_mps is None else vel_now_mps.tolist()
+    drone, wx, wy, dist = _fence_pairs(
+        segments, xy_m, vel_mps, vel_now_mps, vel_l, now_l, a, margin_m, reaction_s
+    )
+    if not drone:
+        return {}
+    # The few pairs left, in Python floats: the full computation's operations and order.
+    a_l = a.tolist()
+    tr2 = reaction_s * reaction_s
+    pull_floor = -return_max_mps * return_s
+    ux, uy, v_allow = [], [], []
+    for i, ex, ey, d in zip(drone, wx, wy, dist, strict=True):
+        inv = 1.0 / max(d, 1e-9)
+        ux.append(ex * inv)  # toward the wall (outward)
+        uy.append(ey * inv)
+        g = d - margin_m
+        ai = a_l[i]
+        va = ai * (math.sqrt(tr2 + 2.0 * max(g, 0.0) / ai) - reaction_s)  # braking_speed_mps
+        va += min(max(g, pull_floor), 0.0) / return_s  # the pull-back inside the margin
+        v_allow.append(va)
+    return _cap_pairs(drone, ux, uy, v_allow, vel_l, now_l)
+
+
+def _fence_pairs(
+    segments: BoundarySegments,
+    xy_m: NDArray[np.float64],
+    vel_mps: NDArray[np.float64],
+    vel_now_mps: NDArray[np.float64] | None,
+    vel_l: list[list[float]],
+    now_l: list[list[float]] | None,
+    a: NDArray[np.float64],
+    margin_m: float,
+    reaction_s: float,
+) -> tuple[list[int], list[float], list[float], list[float]]:
+    """The (drone, segment) pairs :func:`geofence_velocity` must evaluate, as lists.
+
+    A pair is skipped when the full computation provably leaves it alone: its distance
+    beyond the margin exceeds the stopping distance from the faster of the commanded
+    and the current speed (:func:`_stop_bound_m`), or its nearest point is the segment's
+    start vertex (t ≤ 0: held by the previous segment, an infinite gap there). Keeping
+    an inert pair would be harmless (it only costs time). ``fmax``/``max``: a NaN current
+    velocity leaves the bound to the command, as it leaves the cap (the brake-first test
+    is False for NaN). Every drone is inside Ω (the caller sends the others to the full
+    computation).
+
+    Parameters
+    ----------
+    segments
+        Ω's boundary.
+    xy_m, vel_mps, vel_now_mps
+        (n, 2) positions, m; commanded and current velocities, m/s (current: may be None).
+    vel_l, now_l
+        The velocities as nested lists (``tolist``), shared with the caller.
+    a
+        (n,) braking budgets, m/s².
+    margin_m, reaction_s
+        The fence's margin, m, and reaction time, s.
+
+    Returns
+    -------
+    drone, wx, wy, dist
+        (p,) drone index (non-decreasing) and the pair's
+        :meth:`BoundarySegments._components` values, bit-identical to them: the vector
+        to the nearest point, m, and its length, m.
+    """
+    n, s = xy_m.shape[0], segments.len2_m2.size
+    if n * s > _SCALAR_PAIRS_MAX:  # many pairs: numpy's fixed cost is the smaller one
+        fast = np.hypot(vel_mps[:, 0], vel_mps[:, 1])
+        if vel_now_mps is not None:
+            np.fmax(fast, np.hypot(vel_now_mps[:, 0], vel_now_mps[:, 1]), out=fast)
+        bound = _stop_bound_m(fast, a, reaction_s)
+        wx, wy, t, dist = segments._components(xy_m)
+        near = dist - margin_m <= bound[:, None]
+        near &= t > 0.0
+        ii, jj = np.nonzero(near)
+        return ii.tolist(), wx[ii, jj].tolist(), wy[ii, jj].tolist(), dist[ii, jj].tolist()
+    # A few pairs: _components' operations in its order, on Python floats.
+    drone: list[int] = []
+    wxs: list[float] = []
+    wys: list[float] = []
+    for i, ((x, y), (vx, vy), a_i) in enumerate(zip(xy_m.tolist(), vel_l, a.tolist(), strict=True)):
+        f = math.sqrt(vx * vx + vy * vy)
+        if now_l is not None:
+            nx, ny = now_l[i]
+            f = max(f, math.sqrt(nx * nx + ny * ny))
+        b = _stop_bound_m(f, a_i, reaction_s)
+        for ax, ay, dx, dy, inv in segments._rows:
+            rx = x - ax
+            ry = y - ay
+            t = (rx * dx + ry * dy) * inv
+            if t <= 0.0:
+                continue  # the start vertex (NaN goes on, as in the full computation)
+            t = min(t, 1.0)
+            wx = t * dx - rx
+            wy = t * dy - ry
+            # sqrt within a few ulp of hypot: the skip test's slack covers that
+            if math.sqrt(wx * wx + wy * wy) - margin_m <= b:
+                drone.append(i)
+                wxs.append(wx)
+                wys.append(wy)
+    # the kept pairs' distances by numpy's hypot, which math's does not round like
+    return drone, wxs, wys, np.hypot(wxs, wys).tolist() if drone else []
+
+
+def _geofence_dense(
+    xy_m: NDArray[np.float64],
+    vel_mps: NDArray[np.float64],
+    segments: BoundarySegments,
+    margin_m: float,
+    a: NDArray[np.float64],
+    reaction_s: float,
+    return_s: float,
+    return_max_mps: float,
+    vel_now_mps: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`geofence_velocity`'s full computation, vectorised over every (drone, segment).
+
+    Same arguments (``a``: (n,) braking budgets, m/s²) and result. The reference the
+    sparse path equals, and its fallback for drones outside Ω and for drones capped by
+    two walls at once.
+    """
+    wx, wy, t, dist = segments._components(xy_m)
+    inside = segments.contains(xy_m)
+    inv = 1.0 / np.maximum(dist, 1e-9)
+    ux, uy = wx * inv, wy * inv  # (n, s): inside -> toward the wall (outward)
+    gap = dist - margin_m
+    if not inside.all():
+        out = ~inside
+        near = np.argmin(dist[out], axis=1)
+        ux[out], uy[out] = -ux[out], -uy[out]  # outside: away from the wall is further out
+        g_out = np.full((int(out.sum()), dist.shape[1]), np.inf)
+        g_out[np.arange(near.size), near] = -dist[out, near] - margin_m
+        gap[out] = g_out
+    vertex = t <= 0.0  # vertex held by the previous segment
+    vertex &= inside[:, None]
+    gap[vertex] = np.inf
+    v_allow = braking_speed_mps(gap, a[:, None], reaction_s)
+    pull = np.maximum(gap, -return_max_mps * return_s)  # np.clip, minus its overhead
+    np.minimum(pull, 0.0, out=pull)
+    pull /= return_s
+    v_allow += pull  # the pull-back
+    return _cap_xy(vel_mps, ux, uy, v_allow, vel_now_mps)
+
+
+# -- the three guards, with their state ------------------------------------------------------
+def _reach_m(
+    v_mps: NDArray[np.float64], brake_mps2: NDArray[np.float64], dt_s: float
+) -> NDArray[np.float64]:
+    """Arming bound: distance flown at ``v_mps`` over a tick (1.25 v: the flown speed may
+    overshoot the command a little) plus the stopping distance from it, m."""
+    return v_mps * (1.25 * dt_s + GUARD_REACTION_S) + v_mps * v_mps / (2.0 * brake_mps2)
+
+
+def brake_budget_mps2(max_tilt_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n,) the guards' braking budget :data:`GUARD_BRAKE_FRACTION` · g tan(tilt_max), m/s²."""
+    from chaoswarm.core.airframes import G_MPS2
+
+    return np.array([GUARD_BRAKE_FRACTION * G_MPS2 * math.tan(t) for t in max_tilt_rad])
+
+
+class ObstacleGuard:
+    """Onboard collision prevention against the obstacle discs (like PX4's).
+
+    The engine steers clear of obstacles on the grid's terms (an instant turn; a blocked
+    move slides along the wall); a real vehicle needs distance to turn and stop. The guard
+    sees the obstacles with a range sensor (the true relative geometry) and limits the
+    commanded ground velocity's component toward each disc to the speed it can still
+    kill before the margin: d = v t_r + v² / (2 a) ⇒ v_allow = a (√(t_r² + 2 d / a) − t_r),
+    d the distance from the airframe to the disc minus :data:`GUARD_MARGIN_M`, t_r =
+    :data:`GUARD_REACTION_S`, a the braking budget. The tangential component is kept, so
+    the drone slides around the disc, unless the drone already closes faster than allowed:
+    then :func:`cap_approach` brakes first.
+
+    Parameters
+    ----------
+    center_m, radius_m
+        (m, 2) disc centres and (m,) radii, m.
+    half_span_m, brake_mps2
+        (n,) each drone's half span (rotor tip radius), m, and braking budget, m/s².
+    enabled
+        Off: :meth:`arm` never arms it.
+    """
+
+    def __init__(
+        self,
+        center_m: NDArray[np.float64],
+        radius_m: NDArray[np.float64],
+        half_span_m: NDArray[np.float64],
+        brake_mps2: NDArray[np.float64],
+        *,
+        enabled: bool = True,
+    ) -> None:
+        self.enabled = bool(enabled)
+        self.center_m = np.asarray(center_m, dtype=np.float64).reshape(-1, 2)
+        self.cx = np.ascontiguousarray(self.center_m[:, 0])  # contiguous for the hot loop
+        self.cy = np.ascontiguousarray(self.center_m[:, 1])
+        self.radius_m = np.asarray(radius_m, dtype=np.float64).reshape(-1)
+        #: (n, m) the disc as the airframe's centre sees it
+        self.guard_r = self.radius_m[None, :] + half_span_m[:, None] + GUARD_MARGIN_M
+        self.brake_mps2 = np.asarray(brake_mps2, dtype=np.float64)
+        # the same operands as Python floats, for the scalar scan of a few (drone, disc) pairs
+        self._rows = (self.cx.tolist(), self.cy.tolist(), self.guard_r.tolist())
+        self._a_l = self.brake_mps2.tolist()
+        self.hits = np.zeros(self.brake_mps2.size, dtype=np.int64)  #: steps it acted, per drone
+        self.armed = False
+
+    def arm(self, pos_m: NDArray[np.float64], v_mps: NDArray[np.float64], dt_s: float) -> None:
+        """Arm for this tick only if some drone could reach a disc's guard zone.
+
+        ``pos_m``: (n, 3) true positions, m; ``v_mps``: (n,) the fastest speed each drone
+        can fly during the tick, m/s; drones farther than the distance flown at it plus
+        the stopping distance from every disc need no check.
+        """
+        self.armed = False
+        if not (self.enabled and self.radius_m.size):
+            return
+        rel = pos_m[:, None, :2] - self.center_m[None, :, :]
+        gap = np.sqrt(np.einsum("nmj,nmj->nm", rel, rel)) - self.guard_r
+        self.armed = bool((gap <= _reach_m(v_mps, self.brake_mps2, dt_s)[:, None]).any())
+
+    def apply(
+        self,
+        pos_m: NDArray[np.float64],
+        vel_m: NDArray[np.float64],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
+
+        ``pos_m``, ``vel_m``: (n, 3) true positions and velocities (the range sensor sees
+        the closing speed too: brake first when already too fast).
+        """
+        drone, rx, ry, dist, gap = self._pairs(pos_m, vel_m, speed)
+        if not drone:
+            return track, speed
+        v = _heading_velocity(track, speed)  # (n, 2)
+        # The few pairs left, in Python floats: the full computation's operations and order.
+        a_l = self._a_l
+        tr2 = GUARD_REACTION_S * GUARD_REACTION_S
+        ux, uy, v_allow = [], [], []
+        for i, x, y, d, g in zip(drone, rx, ry, dist, gap, strict=True):
+            inv = -1.0 / max(d, 1e-9)  # toward = drone -> disc centre
+            ux.append(x * inv)
+            uy.append(y * inv)
+            ai = a_l[i]
+            v_allow.append(ai * (math.sqrt(tr2 + 2.0 * max(g, 0.0) / ai) - GUARD_REACTION_S))
+        capped = _cap_pairs(drone, ux, uy, v_allow, v.tolist(), vel_m[:, :2].tolist())
+        if capped is None:  # two discs capping one drone, or a NaN: the full computation
+            return self.dense(pos_m, vel_m, v, track, speed)
+        if not capped:
+            return track, speed
+        new_track, new_speed, hit = _capped_track_speed(capped, track, speed)
+        self.hits += hit
+        return new_track, new_speed
+
+    def _pairs(
+        self, pos: NDArray[np.float64], vel_now: NDArray[np.float64], speed: NDArray[np.float64]
+    ) -> tuple[list[int], list[float], list[float], list[float], list[float]]:
+        """The (drone, disc) pairs the guard must evaluate, as lists.
+
+        A pair is skipped when its gap exceeds the stopping distance from the faster of
+        the commanded and the current speed (:func:`_stop_bound_m`: its cap is provably
+        an exact 0). ``abs``: a negative commanded speed flies backwards at |speed|;
+        ``fmax``/``max``: a NaN current velocity leaves the bound to the command, as it
+        leaves the cap (the brake-first test is False for NaN). Returns (p,) drone index
+        (non-decreasing); disc centre → drone, m; its length, m; the length minus the
+        guard radius, m (the full computation's values).
+        """
+        if self.hits.size * self.radius_m.size > _SCALAR_PAIRS_MAX:
+            rx = pos[:, 0:1] - self.cx  # (n, m) disc centre -> drone, x and y
+            ry = pos[:, 1:2] - self.cy
+            dist = rx * rx
+            dist += ry * ry
+            np.sqrt(dist, out=dist)
+            gap = dist - self.guard_r  # (n, m)
+            fast = np.fmax(np.abs(speed), np.hypot(vel_now[:, 0], vel_now[:, 1]))
+            near = gap <= _stop_bound_m(fast, self.brake_mps2, GUARD_REACTION_S)[:, None]
+            ii, jj = np.nonzero(near)
+            pick = (rx[ii, jj], ry[ii, jj], dist[ii, jj], gap[ii, jj])
+            return (ii.tolist(), *(c.tolist() for c in pick))  # type: ignore[return-value]
+        # A few pairs: the same operations in the same order, on Python floats.
+        cx, cy, guard_r = self._rows
+        out: tuple[list[int], list[float], list[float], list[float], list[float]]
+        out = ([], [], [], [], [])
+        for i, (p, v, s, r_i, a_i) in enumerate(
+            zip(pos.tolist(), vel_now.tolist(), speed.tolist(), guard_r, self._a_l, strict=True)
+        ):
+            f = max(abs(s), math.sqrt(v[0] * v[0] + v[1] * v[1]))
+            bound = _stop_bound_m(f, a_i, GUARD_REACTION_S)  # type: ignore[arg-type]
+            for x0, y0, r in zip(cx, cy, r_i, strict=True):
+                rx = p[0] - x0
+                ry = p[1] - y0
+                d = math.sqrt(rx * rx + ry * ry)
+                if d - r <= bound:
+                    for col, val in zip(out, (i, rx, ry, d, d - r), strict=True):
+                        col.append(val)  # type: ignore[arg-type]
+        return out
+
+    def dense(
+        self,
+        pos: NDArray[np.float64],
+        vel_now: NDArray[np.float64],
+        v: NDArray[np.float64],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`apply`'s full computation, vectorised over every (drone, disc) pair.
+
+        ``pos``, ``vel_now``: (n, 3) true positions and velocities; ``v``: (n, 2)
+        commanded velocities, m/s; ``track``, ``speed``: (n,) the command. The reference
+        the sparse path equals, and its fallback.
+        """
+        rx = pos[:, 0:1] - self.cx  # (n, m) disc centre -> drone, x and y
+        ry = pos[:, 1:2] - self.cy
+        dist = rx * rx
+        dist += ry * ry
+        np.sqrt(dist, out=dist)
+        gap = dist - self.guard_r  # (n, m)
+        v_allow = braking_speed_mps(gap, self.brake_mps2[:, None], GUARD_REACTION_S)
+        inv = -1.0 / np.maximum(dist, 1e-9)  # toward = drone -> disc centre
+        v, hit = _cap_xy(v, rx * inv, ry * inv, v_allow, vel_now[:, :2])
+        if not hit.any():
+            return track, speed
+        self.hits += hit
+        return _track_speed(v, hit, track, speed)
+
+
+class Geofence:
+    """Onboard geofence (like PX4's): keep the commanded velocity from leaving Ω.
+
+    The engine's look-ahead rejects headings whose ray leaves Ω, but it assumes the grid
+    plant's instant turns; a physical drone at 12 m/s needs ~20 m to turn. The fence
+    (:func:`geofence_velocity`) caps the velocity component toward each nearby boundary
+    segment so the drone can stop :attr:`margin_m` inside, with the obstacle guard's
+    braking budget and reaction time. It runs on the *navigation* position and velocity
+    (a geofence has no sensor of the boundary), hence the margin's 3σ term. It also keeps
+    the largest true excursion outside Ω (:attr:`max_outside_m`), at 48 Hz while armed
+    and at the tick otherwise.
+
+    Parameters
+    ----------
+    polygon
+        Ω (shapely polygon, holes included).
+    brake_mps2
+        (n,) braking budgets, m/s².
+    nav_sigma_m
+        Per-axis σ of the navigation position, m: the margin is
+        :data:`GEOFENCE_MARGIN_M` + 3σ.
+    enabled
+        Off: the excursion is still measured, no command is changed.
+    """
+
+    def __init__(
+        self,
+        polygon: Any,
+        brake_mps2: NDArray[np.float64],
+        nav_sigma_m: float,
+        *,
+        enabled: bool = True,
+    ) -> None:
+        self.enabled = bool(enabled)
+        self.segments = BoundarySegments.from_polygon(polygon)
+        self.brake_mps2 = np.asarray(brake_mps2, dtype=np.float64)
+        self.margin_m = GEOFENCE_MARGIN_M + 3.0 * nav_sigma_m  #: the fence's margin, m
+        n = self.brake_mps2.size
+        self.hits = np.zeros(n, dtype=np.int64)  #: autopilot steps it acted, per drone
+        self.near = False  #: some drone may reach the margin this tick
+        self.max_outside_m = np.zeros(n)  #: largest true excursion outside Ω per drone, m
+
+    def arm(self, nav_xy_m: NDArray[np.float64], v_mps: NDArray[np.float64], dt_s: float) -> None:
+        """Arm (the fence and the 48 Hz excursion log) only if a drone can reach its margin.
+
+        Same bound as :meth:`ObstacleGuard.arm` (``v_mps``: (n,) the fastest command of the
+        tick), on ``nav_xy_m`` ((n, 2) the navigation position of the last autopilot
+        step, m), plus a metre of slack for its change since; a drone inside the margin
+        band or outside Ω always arms it.
+        """
+        gap = self.segments.distance_m(nav_xy_m) - self.margin_m
+        reach = _reach_m(v_mps, self.brake_mps2, dt_s)
+        self.near = bool(((gap <= reach + 1.0) | ~self.segments.contains(nav_xy_m)).any())
+
+    def note_outside(self, xy_m: NDArray[np.float64], counted: NDArray[np.bool_]) -> None:
+        """Raise :attr:`max_outside_m` by the true excursions of the ``counted`` drones.
+
+        ``xy_m``: (n, 2) true positions, m. All inside: every excursion is 0 and the
+        (≥ 0) running max stays as it is.
+        """
+        if not self.segments.contains(xy_m).all():
+            out = np.where(counted, self.segments.outside_m(xy_m), 0.0)
+            np.maximum(self.max_outside_m, out, out=self.max_outside_m)
+
+    def apply(
+        self,
+        xy: NDArray[np.float64],
+        vel_now: NDArray[np.float64],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
+
+        ``xy``, ``vel_now``: (n, 2) navigation position, m, and velocity, m/s.
+        """
+        v = _heading_velocity(track, speed)
+        v, hit = geofence_velocity(
+            xy,
+            v,
+            self.segments,
+            self.margin_m,
+            self.brake_mps2,
+            reaction_s=GUARD_REACTION_S,
+            return_s=GEOFENCE_RETURN_S,
+            return_max_mps=GEOFENCE_RETURN_MAX_MPS,
+            vel_now_mps=vel_now,
+        )
+        if not hit.any():
+            return track, speed
+        self.hits += hit
+        return _track_speed(v, hit, track, speed)
+
+
+#: What a command packet relays of the swarm: each drone's newest report time (s), position
+#: (x, y) (m), velocity (v_e, v_n) (m/s) and whether it is flying, as Python lists.
+PeerView = tuple[list[float], list[list[float]], list[list[float]], list[bool]]
+
+
+class NeighbourGuard:
+    """Onboard drone-drone collision prevention: each other drone is a moving disc.
+
+    Drone i sees drone j where j's newest relayed report (position q_j and velocity w_j at
+    report time t_j, :attr:`views`) puts it now, q_j + w_j (t − t_j), and itself at its
+    navigation solution p_i, v_i. With u the unit vector from i toward j, the gap g =
+    |q_j − p_i| − R_ij (R_ij = span_i/2 + span_j/2 + :data:`NEIGHBOUR_MARGIN_M` + 3√2
+    σ_nav) and V = :func:`braking_speed_mps` (g, a_i, t_r), the *relative* approach is
+    capped: (v_cmd − w_j) · u ≤ V, i.e. :func:`cap_approach` with the limit V + w_j · u on
+    the drone's own velocity (brake first on v_i, which in the relative frame is the same
+    rule). Each drone caps the whole relative approach, as if the other held its course:
+    when both act, the pair brakes with twice the budget assumed, and the velocity loop's
+    lag damps the overlap of their corrections.
+
+    One implementation: the pair scan runs in Python floats (a neighbour's disc moves, so
+    there is no fixed geometry to vectorise over); a drone capped by two neighbours at
+    once takes :func:`cap_approach` on the scanned pairs.
+
+    Parameters
+    ----------
+    half_span_m, brake_mps2
+        (n,) half spans, m, and braking budgets, m/s².
+    nav_sigma_m
+        Per-axis σ of the navigation position, m.
+    enabled
+        Off: never armed, and command packets relay nothing.
+    """
+
+    def __init__(
+        self,
+        half_span_m: NDArray[np.float64],
+        brake_mps2: NDArray[np.float64],
+        nav_sigma_m: float,
+        *,
+        enabled: bool = True,
+    ) -> None:
+        self.enabled = bool(enabled)
+        self.nav_sigma_m = float(nav_sigma_m)
+        # (n, n) disc radius of drone j as drone i's centre sees it; both positions are nav
+        # solutions, so 3σ of their difference (√2 σ per axis) is added.
+        r = (
+            half_span_m[:, None]
+            + half_span_m[None, :]
+            + NEIGHBOUR_MARGIN_M
+            + 3.0 * math.sqrt(2.0) * self.nav_sigma_m
+        )
+        self._r = r.tolist()
+        self._a_l = np.asarray(brake_mps2, dtype=np.float64).tolist()
+        n = len(self._a_l)
+        self.hits = np.zeros(n, dtype=np.int64)  #: autopilot steps it changed a command
+        self.armed = False
+        #: per drone: the neighbour reports it last received, or None
+        self.views: list[PeerView | None] = [None] * n
+
+    def arm(
+        self,
+        t_s: float,
+        flying: list[int],
+        v_mps: NDArray[np.float64],
+        xy_m: NDArray[np.float64],
+        dt_s: float,
+    ) -> None:
+        """Arm for this tick only if some pair of flying drones could meet.
+
+        Bound, per pair: the sum of the fastest speeds each can fly during the tick
+        (``v_mps``, (n,) m/s), for the whole tick, then its stopping distance with the
+        smaller braking budget; the pair's true distance (``xy_m``: (n, 2) true positions,
+        m) beyond its disc radius is compared with that plus :data:`NEIGHBOUR_ARM_SLACK_M`
+        + 6√2 σ_nav (how far the onboard view can be from the truth). While some drone's
+        relayed report of another is older than :data:`NEIGHBOUR_STALE_S` (lost packets,
+        a GNSS dropout) it is armed anyway. ``flying``: indices of the flying drones.
+        """
+        self.armed = False
+        if not self.enabled or len(flying) < 2:
+            return
+        for i in flying:
+            view = self.views[i]
+            if view is not None and any(
+                t_s - view[0][j] > NEIGHBOUR_STALE_S and view[3][j] for j in flying if j != i
+            ):
+                self.armed = True
+                return
+        v_l, a_l, rr = v_mps.tolist(), self._a_l, self._r
+        pos = xy_m.tolist()
+        slack = NEIGHBOUR_ARM_SLACK_M + 6.0 * math.sqrt(2.0) * self.nav_sigma_m
+        for ii, i in enumerate(flying):
+            for j in flying[ii + 1 :]:
+                w = v_l[i] + v_l[j]
+                reach = w * (1.25 * dt_s + GUARD_REACTION_S) + w * w / (2.0 * min(a_l[i], a_l[j]))
+                d = math.hypot(pos[i][0] - pos[j][0], pos[i][1] - pos[j][1])
+                if d - max(rr[i][j], rr[j][i]) <= reach + slack:
+                    self.armed = True
+                    return
+
+    def apply(
+        self,
+        t_s: float,
+        flying: list[bool],
+        nav_pos: NDArray[np.float64],
+        nav_vel: NDArray[np.float64],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
+
+        ``t_s``: now, s; ``flying``: (n,) which drones fly; ``nav_pos``/``nav_vel``: (n, ≥ 2)
+        navigation solution, m and m/s; ``track``/``speed``: (n,) the command so far.
+        """
+        vel_cmd = _heading_velocity(track, speed)
+        vc, vn = vel_cmd.tolist(), nav_vel[:, :2].tolist()
+        drone, ux, uy, v_allow = self._pairs(t_s, flying, nav_pos[:, :2].tolist(), vc, vn)
+        if not drone:
+            return track, speed
+        capped = _cap_pairs(drone, ux, uy, v_allow, vc, vn)
+        if capped is None:  # two neighbours capping one drone (or a NaN): the dense cap
+            n, m = len(flying), len(drone)
+            toward = np.zeros((n, m, 2))
+            allow = np.full((n, m), np.inf)
+            cols = np.arange(m)
+            toward[drone, cols, 0] = ux
+            toward[drone, cols, 1] = uy
+            allow[drone, cols] = v_allow
+            v, hit = cap_approach(vel_cmd, toward, allow, nav_vel[:, :2])
+            if not hit.any():
+                return track, speed
+            self.hits += hit
+            return _track_speed(v, hit, track, speed)
+        if not capped:
+            return track, speed
+        new_track, new_speed, hit = _capped_track_speed(capped, track, speed)
+        self.hits += hit
+        return new_track, new_speed
+
+    def _pairs(
+        self,
+        t: float,
+        flying: list[bool],
+        p: list[list[float]],
+        vc: list[list[float]],
+        vn: list[list[float]],
+    ) -> tuple[list[int], list[float], list[float], list[float]]:
+        """The (drone, neighbour) pairs that may bind: (p,) drone, unit vector toward the
+        neighbour, and the limit on the drone's own approach speed, m/s.
+
+        A pair is skipped when g exceeds the stopping distance from |v_i|max + |w_j|
+        (:func:`_stop_bound_m`): then V + w_j · u > |v_i|max and the cap cannot bind.
+        """
+        a_l = self._a_l
+        tr2 = GUARD_REACTION_S * GUARD_REACTION_S
+        drone: list[int] = []
+        ux: list[float] = []
+        uy: list[float] = []
+        v_allow: list[float] = []
+        for i in range(len(flying)):
+            view = self.views[i]
+            if not flying[i] or view is None:
+                continue
+            t_rep, q, w, live = view
+            px, py = p[i]
+            f = max(math.hypot(*vc[i]), math.hypot(*vn[i]))
+            a_i = a_l[i]
+            for j in range(len(flying)):
+                if j == i or not live[j]:
+                    continue
+                age = t - t_rep[j]
+                wx, wy = w[j]
+                rx = q[j][0] + wx * age - px  # drone i -> where it believes drone j is
+                ry = q[j][1] + wy * age - py
+                d = math.hypot(rx, ry)
+                gap = d - self._r[i][j]
+                if gap > _stop_bound_m(f + math.hypot(wx, wy), a_i, GUARD_REACTION_S):  # type: ignore[arg-type, operator]
+                    continue
+                inv = 1.0 / max(d, 1e-9)
+                ex, ey = rx * inv, ry * inv
+                va = a_i * (math.sqrt(tr2 + 2.0 * max(gap, 0.0) / a_i) - GUARD_REACTION_S)
+                drone.append(i)
+                ux.append(ex)
+                uy.append(ey)
+                v_allow.append(va + ex * wx + ey * wy)  # relative cap on the own velocity
+        return drone, ux, uy, v_allow

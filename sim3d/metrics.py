@@ -1,0 +1,197 @@
+"""The physics plant's per-tick log and the figures and series computed from it.
+
+:class:`TickSample` is what the plant records at every tick boundary; :class:`TickLog`
+stacks the samples into named arrays. :func:`track_errors`, :func:`window_stats`,
+:func:`flight_metrics` and :func:`series` read the log.
+
+Track error: the angle between the ground track the autopilot is flying (the delivered
+command after the guards) and the true ground track, *counted* while flying, faster than
+:data:`TRACK_MIN_SPEED_MPS` commanded and flown, after :data:`TRACK_TRANSIENT_S`; in
+*steady flight* also the command held within :data:`TRACK_HELD_DEG` for
+:data:`TRACK_HELD_S` and the true acceleration below :data:`TRACK_STEADY_ACCEL_MPS2`
+(the bias the wind leaves, which is what crab compensation is for).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "TRACK_MIN_SPEED_MPS",
+    "TRACK_TRANSIENT_S",
+    "TickLog",
+    "TickSample",
+    "flight_metrics",
+    "series",
+    "track_errors",
+    "window_stats",
+]
+
+TRACK_MIN_SPEED_MPS = 1.0  #: track error counts drones faster than this (commanded and true)
+TRACK_TRANSIENT_S = 2.0  #: track error skips the spawn transient (drones start at rest)
+TRACK_HELD_DEG = 2.0  #: steady flight: the command stayed within a band this wide ...
+TRACK_HELD_S = 1.0  #: ... for this long, and ...
+TRACK_STEADY_ACCEL_MPS2 = 0.5  #: ... the true horizontal acceleration is below this
+
+
+@dataclass(frozen=True, slots=True)
+class TickSample:
+    """One tick boundary's record (n drones)."""
+
+    t: float  #: mission time, s
+    alive: NDArray[np.bool_]  #: (n,) flying
+    vel: NDArray[np.float64]  #: (n, 2) true horizontal velocity, m/s
+    z: NDArray[np.float64]  #: (n,) true altitude, m
+    cmd_track: NDArray[np.float64]  #: (n,) ground track flown (after the guards), rad
+    cmd_speed: NDArray[np.float64]  #: (n,) ground speed flown (after the guards), m/s
+    wind_est: NDArray[np.float64]  #: (n, 2) onboard wind estimate, m/s
+    wind_true: NDArray[np.float64]  #: (n, 2) wind at the drones, m/s
+    reporting: NDArray[np.bool_]  #: (n,) a usable report reached the ground this tick
+    report_err: NDArray[np.float64]  #: (n,) |reported − true| position, m
+
+
+@dataclass(frozen=True, slots=True)
+class TickLog:
+    """The samples of a mission stacked: each field of :class:`TickSample` with a leading
+    (T,) tick axis (``t``: (T,); ``vel``: (T, n, 2); ...)."""
+
+    t: NDArray[np.float64]
+    alive: NDArray[np.bool_]
+    vel: NDArray[np.float64]
+    z: NDArray[np.float64]
+    cmd_track: NDArray[np.float64]
+    cmd_speed: NDArray[np.float64]
+    wind_est: NDArray[np.float64]
+    wind_true: NDArray[np.float64]
+    reporting: NDArray[np.bool_]
+    report_err: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, samples: Sequence[TickSample]) -> TickLog:
+        """Stack ``samples`` (at least one)."""
+        return cls(
+            **{f.name: np.asarray([getattr(s, f.name) for s in samples]) for f in fields(cls)}
+        )
+
+
+def track_errors(
+    log: TickLog,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """(T, n) track error (deg, signed from the command to the true track), the samples
+    counted, and the steady-flight subset (see the module docstring)."""
+    t, vel, cmd = log.t, log.vel, log.cmd_track
+    c, s = np.cos(cmd), np.sin(cmd)
+    # signed angle from the command to the true track: atan2(ĉ × v, ĉ · v)
+    err = np.degrees(
+        np.arctan2(c * vel[..., 1] - s * vel[..., 0], c * vel[..., 0] + s * vel[..., 1])
+    )
+    v_h = np.hypot(vel[..., 0], vel[..., 1])
+    sel = log.alive & (v_h > TRACK_MIN_SPEED_MPS) & (log.cmd_speed > TRACK_MIN_SPEED_MPS)
+    sel &= (t >= TRACK_TRANSIENT_S - 1e-9)[:, None]
+    held = np.zeros_like(sel)
+    ref = cmd[0].copy()
+    since = np.full(cmd.shape[1], t[0])
+    half_band = 0.5 * math.radians(TRACK_HELD_DEG)
+    for j in range(t.size):  # the band's reference moves when the command leaves it
+        moved = np.abs(np.angle(np.exp(1j * (cmd[j] - ref)))) > half_band
+        ref[moved] = cmd[j, moved]
+        since[moved] = t[j]
+        held[j] = t[j] - since >= TRACK_HELD_S - 1e-9
+    dv = np.diff(vel, axis=0, prepend=vel[:1])
+    dt = np.diff(t, prepend=t[0] - 1.0)[:, None]
+    accel = np.hypot(dv[..., 0], dv[..., 1]) / np.maximum(dt, 1e-9)
+    return err, sel, sel & held & (accel < TRACK_STEADY_ACCEL_MPS2)
+
+
+def window_stats(
+    log: TickLog, deliveries: Sequence[Sequence[int]], dt_s: float, window_s: float
+) -> tuple[int, int, float]:
+    """(missed windows, windows, longest gap in s) of command delivery per live drone.
+
+    A window starts at every tick boundary t at which the drone is flying and ends
+    ``window_s`` later, inside the mission and with the drone still flying; it is missed
+    when no command packet reached the drone in [t, t + window_s). ``deliveries``: per
+    drone, the physics steps (of ``dt_s`` s) at which a command arrived.
+    """
+    t, alive = log.t, log.alive  # (T,), (T, n)
+    t_end = float(t[-1]) if t.size else 0.0
+    miss = windows = 0
+    max_gap = 0.0
+    for i, steps in enumerate(deliveries):
+        d = np.asarray(steps, dtype=np.float64) * dt_s
+        live_t = t[alive[:, i]]
+        if live_t.size == 0:
+            continue
+        last_live = float(live_t[-1])
+        starts = live_t[live_t + window_s <= min(t_end, last_live) + 1e-9]
+        if starts.size:
+            lo = np.searchsorted(d, starts - 1e-9, side="left")
+            hi = np.searchsorted(d, starts + window_s - 1e-9, side="left")
+            miss += int(np.count_nonzero(hi == lo))
+            windows += int(starts.size)
+        edges = np.concatenate([[float(live_t[0])], d[d <= last_live], [last_live]])
+        if edges.size > 1:
+            max_gap = max(max_gap, float(np.max(np.diff(edges))))
+    return miss, windows, max_gap
+
+
+def _rms(a: NDArray[np.float64]) -> float:
+    return math.sqrt(float(np.mean(a * a))) if a.size else 0.0
+
+
+def flight_metrics(log: TickLog, t_end_s: float) -> dict[str, float]:
+    """Figures of the log: wind estimate error, track errors, reports against the truth.
+
+    ``wind_estimate_error_mps``: RMS |ŵ − w| at the flying drones over the second half of
+    the mission; ``track_error_deg`` (steady flight) and ``track_error_all_deg`` (every
+    counted sample) with their sample counts; ``reporting_fraction`` (reporting ticks /
+    flying ticks) and ``report_error_m_mean`` / ``_p95`` at the reporting ticks. A figure
+    with no sample is 0 (its count says so).
+    """
+    err, sel, steady = track_errors(log)
+    # Wind estimate against the wind the physics applied at each flying drone.
+    half = (log.t >= 0.5 * t_end_s - 1e-9)[:, None] & log.alive
+    d = log.wind_est - log.wind_true
+    wind_err = math.sqrt(float(np.mean(np.sum(d * d, axis=2)[half]))) if half.any() else 0.0
+    # What the swarm believes against the truth, at the ticks a drone reported.
+    rep = log.reporting & log.alive
+    rep_err = log.report_err[rep]
+    n_alive = int(log.alive.sum())
+    return {
+        "wind_estimate_error_mps": float(wind_err),
+        "track_error_deg": _rms(err[steady]),
+        "track_error_samples": int(steady.sum()),
+        "track_error_all_deg": _rms(err[sel]),
+        "track_error_all_samples": int(sel.sum()),
+        "reporting_fraction": float(rep.sum() / n_alive) if n_alive else 0.0,
+        "report_error_m_mean": float(rep_err.mean()) if rep_err.size else 0.0,
+        "report_error_m_p95": float(np.percentile(rep_err, 95)) if rep_err.size else 0.0,
+    }
+
+
+def series(log: TickLog) -> dict[str, NDArray[np.float64]]:
+    """Per-tick series for plots: means over the flying drones (0 when none flies) of the
+    altitude and the winds, and the RMS track error of the counted samples."""
+    err, sel, _ = track_errors(log)
+    alive = log.alive
+    n_alive = alive.sum(axis=1)
+    live = n_alive > 0
+
+    def mean(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.where(live, np.sum(np.where(alive, a, 0.0), axis=1) / np.maximum(n_alive, 1), 0.0)
+
+    n_sel = sel.sum(axis=1)
+    track = np.sqrt(np.sum(np.where(sel, err * err, 0.0), axis=1) / np.maximum(n_sel, 1))
+    return {
+        "altitude_m_mean": mean(log.z),
+        "track_error_deg": np.where(n_sel > 0, track, 0.0),
+        "wind_true_e": mean(log.wind_true[..., 0]),
+        "wind_true_n": mean(log.wind_true[..., 1]),
+        "wind_est_e": mean(log.wind_est[..., 0]),
+        "wind_est_n": mean(log.wind_est[..., 1]),
+    }

@@ -1,0 +1,255 @@
+"""Onboard navigation: GNSS fixes and a baro altitude → the autopilot's navigation solution.
+
+* :class:`TrueState`: the true state of the swarm at a physics step, read once per step
+  and pushed into the GNSS receiver (which interpolates linearly between pushes) and into
+  a short history (to get a fix's error at its epoch).
+* :class:`Navigation`: attitude and body rates are the true ones (IMU + attitude filter).
+  Horizontal position and velocity are the last GNSS fix propagated to *now* by the IMU,
+  as a delayed-state EKF (PX4 EKF2) produces: the fix's noise and bias stay, its lag does
+  not, and its velocity error integrates over the time since the fix's epoch (a few cm
+  between fixes; the dead-reckoning drift in a GNSS dropout, linear in time). Altitude:
+  the truth plus a white baro-like noise of :data:`BARO_SIGMA_M`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from chaoswarm.core.config import GnssConfig
+from chaoswarm.core.rng import Stream, rng_for
+
+from .gnss import GnssParams, GnssReceiver
+from .gnss import preset as gnss_preset
+from .multirotor import MultirotorSwarm
+
+__all__ = [
+    "BARO_SIGMA_M",
+    "Navigation",
+    "TrueState",
+    "gnss_params_from_config",
+    "step_at",
+]
+
+BARO_SIGMA_M = 0.05  #: white noise of the onboard altitude (baro-like), m
+NAV_TIMEOUT_FIXES = 2.5  #: telemetry says 'no fix' once the fix is older than this many periods
+NAV_TIMEOUT_MIN_S = 0.5  #: ... but never sooner than this (fast or 'perfect' receivers)
+
+
+def step_at(t_s: float, physics_hz: int) -> int:
+    """The first physics step at or after ``t_s``."""
+    return max(0, math.ceil(t_s * physics_hz - 1e-9))
+
+
+def gnss_params_from_config(gc: GnssConfig) -> GnssParams:
+    """The receiver model of a scenario's ``[gnss]`` table.
+
+    ``sigma_m`` in a scenario is the *total* per-axis horizontal σ (white noise and
+    Gauss–Markov bias together, what ``nav_sigma_m`` reports and the 3σ inflation uses):
+    the preset's white and bias parts are scaled together to reach it (for ``perfect``,
+    which has neither, half of σ is white and the rest bias, as in the noisy presets).
+    ``rate_hz``, ``lag_s`` and ``bias_tau_s`` replace the preset's values.
+    """
+    over: dict[str, Any] = {}
+    for key in ("rate_hz", "lag_s", "bias_tau_s"):
+        v = getattr(gc, key)
+        if v is not None:
+            over[key] = float(v)
+    base = gnss_preset(gc.preset.value, **over)
+    if gc.sigma_m is None:
+        return base
+    sigma = float(gc.sigma_m)
+    total = base.total_sigma_m
+    if total > 0:
+        white, bias = base.sigma_m * sigma / total, base.bias_sigma_m * sigma / total
+        return gnss_preset(gc.preset.value, **over, sigma_m=white, bias_sigma_m=bias)
+    white = 0.5 * sigma
+    bias = math.sqrt(max(sigma * sigma - white * white, 0.0))
+    return gnss_preset(
+        gc.preset.value,
+        **over,
+        sigma_m=white,
+        sigma_v_m=1.5 * white,
+        bias_sigma_m=bias,
+        bias_sigma_v_m=1.5 * bias,
+        bias_tau_s=over.get("bias_tau_s", 60.0),
+    )
+
+
+class _TruthHistory:
+    """Recent true states at the read instants, to get a GNSS fix's error at its epoch."""
+
+    def __init__(self, keep_s: float) -> None:
+        self.keep_s = keep_s
+        self.t: deque[float] = deque()
+        self.pos: deque[NDArray[np.float64]] = deque()
+        self.vel: deque[NDArray[np.float64]] = deque()
+
+    def push(self, t_s: float, pos: NDArray[np.float64], vel: NDArray[np.float64]) -> None:
+        self.t.append(t_s)
+        self.pos.append(pos)
+        self.vel.append(vel)
+        while len(self.t) > 2 and self.t[1] <= t_s - self.keep_s:
+            self.t.popleft()
+            self.pos.popleft()
+            self.vel.popleft()
+
+    def at(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Linear interpolation at ``t_s`` (held beyond both ends), as the receiver does."""
+        times = np.fromiter(self.t, dtype=np.float64, count=len(self.t))
+        i = int(np.searchsorted(times, t_s, side="right"))
+        if i == 0:
+            return self.pos[0], self.vel[0]
+        if i == len(times):
+            return self.pos[-1], self.vel[-1]
+        a = (t_s - times[i - 1]) / (times[i] - times[i - 1])
+        return (
+            (1 - a) * self.pos[i - 1] + a * self.pos[i],
+            (1 - a) * self.vel[i - 1] + a * self.vel[i],
+        )
+
+
+class TrueState:
+    """The swarm's true state at the last physics step read, pushed into the GNSS.
+
+    Attributes ``pos``, ``vel`` ((n, 3) m, m/s), ``omega_b`` ((n, 3) body rates, rad/s)
+    and ``rot`` ((n, 3, 3) body → world) hold the state at step :attr:`k`.
+    """
+
+    def __init__(self, swarm: MultirotorSwarm, dt_s: float, sinks: tuple[Any, ...]) -> None:
+        self._swarm = swarm
+        self._dt = dt_s
+        self._sinks = sinks  # receivers of push_truth(t, pos, vel) / push(t, pos, vel)
+        self.k = -1
+        self.pos = self.vel = self.omega_b = np.zeros((0, 3))
+        self.rot = np.zeros((0, 3, 3))
+
+    def read(self, k: int) -> None:
+        """Read the true state at step ``k`` (once) and record it for the GNSS."""
+        if self.k == k:
+            return
+        pos, vel, _quat, omega_b = self._swarm.state()
+        self.pos, self.vel, self.omega_b = pos, vel, omega_b
+        self.rot = self._swarm.rotation()
+        t = k * self._dt
+        for push in self._sinks:
+            push(t, pos, vel)
+        self.k = k
+
+
+class Navigation:
+    """GNSS receivers and baro of the fleet, and the navigation solution they give.
+
+    Parameters
+    ----------
+    params
+        The receiver model (:func:`gnss_params_from_config`).
+    swarm
+        The bodies whose true state the sensors measure.
+    physics_hz, autopilot_hz
+        The loop's rates, Hz (the autopilot rate divides the physics rate).
+    seed
+        Mission seed: the receivers draw from ``Stream.GNSS``, the baro from
+        ``(Stream.GNSS, 1)``.
+    """
+
+    def __init__(
+        self,
+        params: GnssParams,
+        swarm: MultirotorSwarm,
+        physics_hz: int,
+        autopilot_hz: int,
+        seed: int,
+    ) -> None:
+        n = swarm.n
+        self.params = params
+        self.physics_hz, self.autopilot_hz = physics_hz, autopilot_hz
+        self._dt = 1.0 / physics_hz
+        self._ap_every = physics_hz // autopilot_hz
+        #: per-axis σ of the position the swarm sees (the mission's optional 3σ inflation)
+        self.nav_sigma_m = float(params.total_sigma_m)
+        self.receiver = GnssReceiver(params, n, rng_for(seed, Stream.GNSS))
+        self._baro_rng = rng_for(seed, Stream.GNSS, 1)
+        # Baro noise drawn a second of autopilot steps at a time: the Generator fills a
+        # (rows, n) block in the order of successive (n,) draws, so the values are the
+        # same as one draw per step, for one numpy call in 48.
+        self._baro_block = np.empty((0, n))
+        self._baro_row = 0
+        rate = params.rate_hz
+        self.every_ap = rate is None  #: 'perfect': a fix at every autopilot step
+        #: the fix period, s (the autopilot period for 'perfect')
+        self.period_s = 1.0 / autopilot_hz if rate is None else 1.0 / rate
+        self._history = _TruthHistory(params.lag_s + self.period_s + 0.5)
+        self.truth = TrueState(swarm, self._dt, (self.receiver.push_truth, self._history.push))
+        self._err_pos = np.zeros((n, 3))
+        self._err_vel = np.zeros((n, 3))
+        self.fresh = np.zeros(n, dtype=bool)  #: a fix since the last wind-estimate update
+        self.any_fresh = False  #: = fresh.any(), kept without a numpy reduction
+        self._fix_epoch_s = np.zeros(n)  # epoch (truth time) of each drone's last fix
+        self.fix_t_s = np.zeros(n)  #: when each drone's last fix reached the filter, s
+        self.next_fix_k = 0  #: the physics step of the next GNSS epoch
+        #: telemetry whose fix is older than this reports 'no fix' (reporting False)
+        self.timeout_s = (
+            NAV_TIMEOUT_MIN_S if rate is None else max(NAV_TIMEOUT_MIN_S, NAV_TIMEOUT_FIXES / rate)
+        )
+        #: the last navigation solution, (n, 3) m and m/s (baro z)
+        self.pos, self.vel = np.zeros((n, 3)), np.zeros((n, 3))
+
+    def epoch(self, k: int) -> None:
+        """Ask the receivers for a fix at step ``k``; a new fix resets that drone's nav error."""
+        self.truth.read(k)
+        t = k * self._dt
+        fix = self.receiver.measure(t)
+        rate = self.params.rate_hz
+        if rate is None:
+            self.next_fix_k = (k // self._ap_every + 1) * self._ap_every
+        else:
+            j = math.floor(t * rate + 1e-9) + 1
+            self.next_fix_k = step_at(j / rate, self.physics_hz)
+        new = fix.new
+        if not new.any():
+            return
+        epoch = float(fix.epoch_s[np.flatnonzero(new)[0]])
+        pos_e, vel_e = self._history.at(epoch)
+        self._err_pos[new] = fix.pos_m[new] - pos_e[new]
+        self._err_vel[new] = fix.vel_mps[new] - vel_e[new]
+        self.fresh |= new
+        self.any_fresh = True
+        self._fix_epoch_s[new] = epoch
+        self.fix_t_s[new] = t
+
+    def horizontal(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The navigation solution at step ``k`` (truth read there), z untouched.
+
+        The last fix propagated to now by the IMU (a delayed-state EKF): the fix's
+        position and velocity errors stay, its lag does not, and the velocity error
+        integrates over the time since the fix's epoch. Returns (n, 3) position (true z)
+        and (n, 3) velocity, m and m/s.
+        """
+        truth = self.truth
+        truth.read(k)
+        age = k * self._dt - self._fix_epoch_s
+        pos = truth.pos + self._err_pos
+        pos[:, :2] += self._err_vel[:, :2] * age[:, None]
+        pos[:, 2] = truth.pos[:, 2]
+        return pos, truth.vel + self._err_vel
+
+    def solve(self, k: int) -> None:
+        """The autopilot's solution at step ``k`` into :attr:`pos`, :attr:`vel` (baro z)."""
+        nav_pos, nav_vel = self.horizontal(k)
+        nav_pos[:, 2] += self.baro_noise()
+        self.pos, self.vel = nav_pos, nav_vel
+
+    def baro_noise(self) -> NDArray[np.float64]:
+        """(n,) this autopilot step's baro altitude noise, m (see ``_baro_block``)."""
+        if self._baro_row == self._baro_block.shape[0]:
+            draw = self._baro_rng.standard_normal((self.autopilot_hz, self._err_pos.shape[0]))
+            self._baro_block = BARO_SIGMA_M * draw
+            self._baro_row = 0
+        row = self._baro_block[self._baro_row]
+        self._baro_row += 1
+        return row
