@@ -62,6 +62,7 @@ from autopilot.design import (
 from autopilot.vehicle import VehicleParams
 from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
 from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.config import GnssPreset
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import Stream, rng_for
 
@@ -405,7 +406,7 @@ def flight_test(
     cascade = Cascade.build(vehicle, gains)
     sched = _schedule(float(duration_s), af.max_speed_mps)
     wind = ConstantWind(float(wind_mps), math.radians(float(wind_from_deg)))
-    receiver = GnssReceiver(gnss_preset(gnss), 1, rng_for(seed, Stream.GNSS))
+    receiver = GnssReceiver(gnss_preset(GnssPreset(gnss)), 1, rng_for(seed, Stream.GNSS))
     dt_ap = 1.0 / autopilot_hz
 
     end_s = sched.end if steps else sched.alt_small

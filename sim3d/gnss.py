@@ -24,19 +24,18 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import asdict, dataclass, fields, replace
-from enum import StrEnum
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from chaoswarm.core.config import GnssPreset
 from chaoswarm.core.errors import ScenarioError
 
 __all__ = [
     "CEP_PER_SIGMA",
     "GnssFix",
     "GnssParams",
-    "GnssPreset",
     "GnssReceiver",
     "preset",
 ]
@@ -105,14 +104,6 @@ class GnssParams:
         }
 
 
-class GnssPreset(StrEnum):
-    """Scenario values of ``gnss.preset``."""
-
-    CONSUMER = "consumer"
-    RTK = "rtk"
-    PERFECT = "perfect"
-
-
 def _split(total_sigma: float) -> tuple[float, float]:
     """(white σ, bias σ) whose root-sum-square is ``total_sigma``."""
     white = _WHITE_FRACTION_OF_SIGMA * total_sigma
@@ -172,17 +163,17 @@ def _perfect() -> GnssParams:
 _PRESETS = {GnssPreset.CONSUMER: _consumer, GnssPreset.RTK: _rtk, GnssPreset.PERFECT: _perfect}
 
 
-def preset(name: str, **overrides: Any) -> GnssParams:
-    """The parameters of preset ``name`` with any :class:`GnssParams` field overridden.
+def preset(name: GnssPreset, **overrides: Any) -> GnssParams:
+    """The parameters of preset ``name`` (its value is accepted too) with any :class:`GnssParams` field overridden.
 
     Overriding ``sigma_m`` (or ``bias_sigma_m``) without its vertical counterpart scales
     the vertical value by the same factor, keeping the preset's vertical/horizontal ratio.
 
     Examples
     --------
-    >>> preset("consumer", rate_hz=10.0).rate_hz
+    >>> preset(GnssPreset.CONSUMER, rate_hz=10.0).rate_hz
     10.0
-    >>> round(preset("consumer").cep_m, 6)
+    >>> round(preset(GnssPreset.CONSUMER).cep_m, 6)
     2.5
 
     Raises

@@ -48,7 +48,7 @@ import pybullet as p
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.errors import ScenarioError
 
 from .world import World
 
@@ -57,10 +57,9 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CrashEvent",
+    "CrashLimits",
     "DroneStatus",
-    "FailurePolicy",
     "MultirotorSwarm",
-    "OutPolicy",
     "OutReason",
     "SwarmState",
     "ground_effect_factor",
@@ -101,20 +100,6 @@ class OutReason(StrEnum):
     DIVERGED = "diverged"  #: |pos| or |v| beyond the plausibility limits
     INVERTED = "inverted"  #: body z axis points below the horizon (tilt > 90°)
     DISABLED = "disabled"  #: switched off from outside (e.g. an injected drone loss)
-
-
-class OutPolicy(StrEnum):
-    """What happens to the body of a drone that is out."""
-
-    REMOVE = "remove"  #: remove the body from the world: it can hit nothing any more
-    FALL = "fall"  #: keep it as unpowered debris that falls and can still hit others
-
-
-class FailurePolicy(StrEnum):
-    """What a divergence / non-finite value does."""
-
-    MARK = "mark"  #: that drone is out with the reason; the others fly on
-    RAISE = "raise"  #: raise :class:`chaoswarm.core.errors.SimulationFailure` with the reason
 
 
 _FAILURES = frozenset({OutReason.NON_FINITE, OutReason.DIVERGED, OutReason.INVERTED})
@@ -423,6 +408,257 @@ def _block_kernel(
 
 
 # -- the swarm ---------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class CrashLimits:
+    """When a touch is a crash and a state a divergence."""
+
+    vertical_speed_mps: float = 2.0  #: ground touch faster than this (down) is an impact, m/s
+    horizontal_speed_mps: float = 2.0  #: ground touch faster than this sideways: impact, m/s
+    tilt_rad: float = math.radians(30.0)  #: ground touch tilted more than this: a tip-over, rad
+    max_abs_pos_m: float = 1.0e5  #: plausibility limit of |pos| (any axis), m
+    max_speed_mps: float = 100.0  #: plausibility limit of |v|, m/s
+
+    def impact(self, v: NDArray[np.float64], up: float) -> str | None:
+        """Why a ground touch at velocity ``v`` (3,) m/s with body z·up ``up`` is an
+        impact (None: a landing)."""
+        vh = math.hypot(v[0], v[1])
+        if (
+            -v[2] > self.vertical_speed_mps
+            or vh > self.horizontal_speed_mps
+            or up < math.cos(self.tilt_rad)
+        ):
+            return (
+                f"touched ground at v_z = {v[2]:.2f} m/s, v_h = {vh:.2f} m/s, "
+                f"tilt = {math.degrees(math.acos(max(-1.0, min(1.0, up)))):.0f} deg"
+            )
+        return None
+
+
+class _Rotors:
+    """Per-drone, per-rotor constants padded to k rotors (padded rotors have kf = km = 0
+    and a zero speed range, so they produce nothing), and the wrench per ω²."""
+
+    def __init__(self, afs: Sequence[Airframe], k: int, dt: float) -> None:
+        n = len(afs)
+        self.mask = np.zeros((n, k), dtype=bool)
+        kf, km, spin = np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k))
+        self.rpos = np.zeros((n, k, 3))
+        self.wmin, self.wmax = np.zeros((n, k)), np.zeros((n, k))
+        self.lag = np.zeros((n, 1))  # e^{−dt/τ}
+        eta = np.zeros((n, 1))
+        self.radius_m = np.zeros((n, 1))
+        c_xy, c_z = np.zeros(n), np.zeros(n)
+        for i, af in enumerate(afs):
+            m = af.n_rotors
+            self.mask[i, :m] = True
+            kf[i, :m] = af.kf_n_per_radps2
+            km[i, :m] = af.km_nm_per_radps2
+            spin[i, :m] = np.asarray(af.rotor_spin, dtype=np.float64)
+            self.rpos[i, :m] = np.asarray(af.rotor_pos_m, dtype=np.float64)
+            self.wmin[i, :m] = af.min_rotor_speed_radps
+            self.wmax[i, :m] = af.max_rotor_speed_radps
+            self.lag[i, 0] = math.exp(-dt / af.motor_tau_s)
+            eta[i, 0] = af.powertrain_efficiency
+            self.radius_m[i, 0] = af.rotor_radius_m
+            c_xy[i] = af.drag_coeff_xy_n_per_mps2
+            c_z[i] = af.drag_coeff_z_n_per_mps2
+        self.km_over_eta_s = km / eta  # electrical power per ω³, W/(rad/s)³
+        self.wh_per_w_step = dt / 3600.0  # energy of one step at 1 W, Wh
+        self.neg_drag_c = -np.stack([c_xy, c_xy, c_z], axis=1)  # (n, 3); rows zeroed when out
+        # Wrench per ω² (before ground effect): columns Fx Fy Fz τx τy τz, (n, k, 6).
+        # r × (0, 0, T) = (y T, −x T, 0); reaction torque −s k_m ω² about body z.
+        base = np.zeros((n, k, 6))
+        base[:, :, 2] = kf
+        base[:, :, 3] = kf * self.rpos[:, :, 1]
+        base[:, :, 4] = -kf * self.rpos[:, :, 0]
+        self.wrench_thrust = base  # scaled by the ground-effect factor per rotor
+        self.wrench_react = np.zeros((n, k, 6))
+        self.wrench_react[:, :, 5] = -spin * km
+        self.wrench_per_w2 = base + self.wrench_react
+        self._lag_pow_cache: dict[int, NDArray[np.float64]] = {}
+
+    def lag_powers(self, m: int) -> NDArray[np.float64]:
+        """(m, n): e^{−j dt/τ} for j = 1..m (numpy's power; cached per block length)."""
+        cached = self._lag_pow_cache.get(m)
+        if cached is None:
+            powers = self.lag[None, :, 0] ** np.arange(1, m + 1, dtype=np.float64)[:, None]
+            cached = np.ascontiguousarray(powers)
+            self._lag_pow_cache[m] = cached
+        return cached
+
+    def ground_effect(self, z_m: NDArray[np.float64], rot: NDArray[np.float64]) -> None:
+        """Scale each rotor's thrust by its ground-effect factor at heights ``z_m`` (n, 1)
+        of the centres and attitudes ``rot`` (n, 3, 3)."""
+        # Rotor height above ground: z + (R r_i)_z = z + R[2, :] · r_i
+        h = z_m + np.einsum("nj,nkj->nk", rot[:, 2, :], self.rpos)
+        ge = ground_effect_factor(h, self.radius_m)
+        self.wrench_per_w2 = self.wrench_thrust * ge[:, :, None] + self.wrench_react
+
+    def switch_off(self, i: int) -> None:
+        """No more thrust or drag for drone ``i``: a zero speed range makes the motor
+        command 0 (the rotors spin down through the lag, but no force is applied)."""
+        self.wmin[i] = 0.0
+        self.wmax[i] = 0.0
+        self.neg_drag_c[i] = 0.0
+
+
+class _StateCache:
+    """The true state as last read (world frame): one (n, 13) array [pos, quat, vel,
+    omega_world] and views into it, the rotation and body-rate caches (rewritten in place
+    by every read; the swarm hands out copies), and the held drag force."""
+
+    def __init__(self, pos0: NDArray[np.float64], yaw0: NDArray[np.float64]) -> None:
+        n = pos0.shape[0]
+        self.x = np.zeros((n, 13))
+        self.pos, self.quat = self.x[:, 0:3], self.x[:, 3:7]
+        self.vel, self.omega_w = self.x[:, 7:10], self.x[:, 10:13]
+        self.pos[:] = pos0
+        self.quat[:] = [p.getQuaternionFromEuler([0.0, 0.0, float(y)]) for y in yaw0]
+        self.rot9 = np.empty((n, 9))
+        self.rot = self.rot9.reshape(n, 3, 3)
+        self.omega_b = np.empty((n, 3))
+        # Held drag force, body frame, N: a view of [F_aero, 0, 0, 0] per drone (n, 6), the
+        # form the block adds to the wrench.
+        self.aero6 = np.zeros((n, 6))
+        self.aero_body = self.aero6[:, :3]
+        self.step = -1  #: world step of the cached state
+        self._read_idx = np.arange(n)  # drones whose bodies are read
+        self._read_ids: list[int] = []
+        self._read_pack = struct.Struct("0d").pack_into
+        self._read_buf = self.x
+
+    def set_bodies(self, idx: NDArray[np.intp], body_ids: Sequence[int]) -> None:
+        """Read the drones ``idx`` (their bodies ``body_ids[idx]``) from now on."""
+        self._read_idx = idx
+        self._read_ids = [body_ids[j] for j in idx]
+        c = idx.size
+        self._read_pack = struct.Struct(f"{13 * c}d").pack_into
+        self._read_buf = self.x if c == self.x.shape[0] else np.empty((c, 13))
+
+    def remove(self, i: int, body_ids: Sequence[int]) -> None:
+        """Stop reading drone ``i`` (its body left the world)."""
+        self.set_bodies(self._read_idx[self._read_idx != i], body_ids)
+
+    def read(self, cid: int, step: int) -> None:
+        """Read every body that is still in the world (two PyBullet calls per body).
+
+        The floats go straight into the state cache (all bodies read) or a scratch row
+        block (some removed) through one ``struct.pack_into``: cheaper than building an
+        array from the list. R and the body rate then come from one compiled call.
+        """
+        get_pq, get_v = p.getBasePositionAndOrientation, p.getBaseVelocity
+        flat: list[float] = []
+        for b in self._read_ids:
+            pos, q = get_pq(b, cid)
+            v, om = get_v(b, cid)
+            flat += pos
+            flat += q
+            flat += v
+            flat += om
+        if flat:
+            self._read_pack(self._read_buf, 0, *flat)
+            if self._read_buf is not self.x:
+                self.x[self._read_idx] = self._read_buf
+        _rotation_kernel(self.x, self.rot9, self.omega_b)
+        self.step = step
+
+    def divergence(
+        self, alive: NDArray[np.bool_], limits: CrashLimits
+    ) -> list[tuple[int, OutReason, str]]:
+        """The exact divergence / non-finite checks: (drone, reason, detail) per failure."""
+        out: list[tuple[int, OutReason, str]] = []
+        pos, vel = self.pos, self.vel
+        finite = np.isfinite(pos).all(1) & np.isfinite(vel).all(1)
+        finite &= np.isfinite(self.quat).all(1) & np.isfinite(self.omega_w).all(1)
+        if not finite[alive].all():
+            for i in np.flatnonzero(alive & ~finite):
+                out.append((int(i), OutReason.NON_FINITE, "non-finite state from the physics"))
+        with np.errstate(invalid="ignore"):
+            far = np.abs(pos).max(axis=1) > limits.max_abs_pos_m
+            fast = np.einsum("ni,ni->n", vel, vel) > limits.max_speed_mps**2
+            inverted = self.rot[:, 2, 2] < 0.0
+        for i in np.flatnonzero(alive & finite & (far | fast | inverted)):
+            if far[i] or fast[i]:
+                detail = (
+                    f"|pos| = {np.abs(pos[i]).max():.3g} m, |v| = "
+                    f"{np.linalg.norm(vel[i]):.3g} m/s beyond "
+                    f"({limits.max_abs_pos_m:g} m, {limits.max_speed_mps:g} m/s)"
+                )
+                out.append((int(i), OutReason.DIVERGED, detail))
+            else:
+                out.append((int(i), OutReason.INVERTED, f"body z·up = {self.rot[i, 2, 2]:.3f}"))
+        return out
+
+
+class _Status:
+    """Where each drone is in its life, and which bodies still get forces."""
+
+    def __init__(self, n: int, landed: NDArray[np.bool_], ids: Sequence[int]) -> None:
+        self.status = np.full(n, _FLYING, dtype=np.int8)
+        self.status[landed] = _LANDED
+        self.alive = np.ones(n, dtype=bool)
+        self.n_out = 0  #: drones that are out (a Python int: no array scan per block)
+        self.any_landed = bool(landed.any())
+        self.out_reason: list[OutReason | None] = [None] * n
+        self.events: list[CrashEvent] = []
+        self.powered_idx = np.arange(n)  #: drones that get forces
+        self.powered_ids = list(ids)
+        self.powered_changed = False  #: a drone went out during the current block
+
+    def take_out(self, i: int, reason: OutReason, ids: Sequence[int]) -> None:
+        self.status[i] = _OUT
+        self.alive[i] = False
+        self.n_out += 1
+        self.out_reason[i] = reason
+        self.powered_changed = True
+        self.powered_idx = np.flatnonzero(self.alive)
+        self.powered_ids = [ids[j] for j in self.powered_idx]
+
+
+def _block_rows(
+    wrench: NDArray[np.float64], start: int, st: _Status
+) -> tuple[list[int], Iterator[tuple[float, float, float]]]:
+    """Body ids of the powered drones and an iterator over their forces and torques.
+
+    ``wrench`` is step-major (m, n, 6); the iterator yields, for steps ``start``..m−1 in
+    order, ``F_0, τ_0, F_1, τ_1, ...`` over the powered drones (3-tuples, body frame, N
+    and N m). Unpacked lazily from the buffer: a float tuple is cheaper to build than the
+    nested lists of ``tolist()``, and PyBullet reads either as a sequence.
+    """
+    idx = st.powered_idx
+    # (Mixed slice + index gives a strided result: the buffer must be C-ordered.)
+    whole = idx.size == wrench.shape[1]
+    sel = wrench[start:] if whole else np.ascontiguousarray(wrench[start:, idx])
+    return st.powered_ids, _UNPACK_VEC3(sel)
+
+
+def _classify_contacts(
+    contacts: Sequence[Sequence[object]],
+    status: NDArray[np.int8],
+    drone_of: dict[int, int],
+    ground: int,
+    obstacles: frozenset[int],
+) -> tuple[set[int], dict[int, tuple[OutReason, str]]]:
+    """The drones touching the ground, and the first obstacle or drone each other drone hit."""
+    on_ground: set[int] = set()
+    hits: dict[int, tuple[OutReason, str]] = {}
+    for c in contacts:
+        a, b, dist = c[1], c[2], c[8]
+        if dist > _CONTACT_TOL_M:  # type: ignore[operator]  # a manifold point not touching
+            continue
+        for me, other in ((a, b), (b, a)):
+            i = drone_of.get(me)  # type: ignore[call-overload]
+            if i is None or status[i] == _OUT:
+                continue
+            if other == ground:
+                on_ground.add(i)
+            elif other in obstacles:
+                hits.setdefault(i, (OutReason.OBSTACLE, f"hit obstacle body {other}"))
+            elif other in drone_of:
+                hits.setdefault(i, (OutReason.COLLISION, f"hit drone {drone_of[other]}"))  # type: ignore[index]
+    return on_ground, hits
+
+
 class MultirotorSwarm:
     """n multirotor bodies (possibly of different airframes) in one world.
 
@@ -446,24 +682,14 @@ class MultirotorSwarm:
     aero_every
         Read the state and refresh drag / ground effect / divergence checks every this many
         physics steps (1 = every step). The autopilot period is the natural choice.
-    out_policy
-        What happens to the body of a drone that is out.
-    failure_policy
-        Whether a divergence marks the drone out (default) or raises SimulationFailure.
-    crash_vertical_speed_mps
-        Ground touch faster than this (down) is an impact, not a landing, m/s.
-    crash_horizontal_speed_mps
-        Ground touch with more horizontal speed than this is an impact, m/s.
-    crash_tilt_rad
-        Ground touch tilted more than this is an impact (a tip-over), rad.
-    max_abs_pos_m, max_speed_mps
-        Plausibility limits; beyond them the state counts as diverged.
+    limits
+        When a ground touch is an impact and a state diverged (:class:`CrashLimits`).
 
     Notes
     -----
-    Public API for the physics plant: :meth:`step`, :meth:`state`, :attr:`energy_wh`,
-    :attr:`alive`, :attr:`status`, :attr:`crash_events`, :meth:`disable`. The constructor
-    draws no random numbers; the whole swarm is deterministic.
+    A drone that is out is removed from the world (it can hit nothing any more); a
+    divergence or a non-finite value takes that drone out with its reason and the others
+    fly on. The constructor draws no random numbers; the swarm is deterministic.
     """
 
     def __init__(
@@ -477,13 +703,7 @@ class MultirotorSwarm:
         initial_rotor_speed_radps: ArrayLike | None = None,
         ground_effect: bool = False,
         aero_every: int = 1,
-        out_policy: OutPolicy = OutPolicy.REMOVE,
-        failure_policy: FailurePolicy = FailurePolicy.MARK,
-        crash_vertical_speed_mps: float = 2.0,
-        crash_horizontal_speed_mps: float = 2.0,
-        crash_tilt_rad: float = math.radians(30.0),
-        max_abs_pos_m: float = 1.0e5,
-        max_speed_mps: float = 100.0,
+        limits: CrashLimits = CrashLimits(),
     ) -> None:
         afs = tuple(airframes)
         n = len(afs)
@@ -503,68 +723,12 @@ class MultirotorSwarm:
         self._cid = world.cid
         self.airframes = afs
         self.n = n
-        self.k = max(af.n_rotors for af in afs)
+        self.k = k = max(af.n_rotors for af in afs)
         self.ground_effect = bool(ground_effect)
         self.aero_every = int(aero_every)
-        self.out_policy = OutPolicy(out_policy)
-        self.failure_policy = FailurePolicy(failure_policy)
-        self.crash_vertical_speed_mps = float(crash_vertical_speed_mps)
-        self.crash_horizontal_speed_mps = float(crash_horizontal_speed_mps)
-        self.crash_cos_tilt = math.cos(float(crash_tilt_rad))
-        self.max_abs_pos_m = float(max_abs_pos_m)
-        self.max_speed_mps = float(max_speed_mps)
-        dt = world.dt_s
-        self.dt_s = dt
-
-        # Per-drone, per-rotor constants padded to k rotors (padded rotors have kf = km = 0
-        # and a zero speed range, so they produce nothing).
-        k = self.k
-        self._rotor_mask = np.zeros((n, k), dtype=bool)
-        kf = np.zeros((n, k))
-        km = np.zeros((n, k))
-        spin = np.zeros((n, k))
-        rpos = np.zeros((n, k, 3))
-        wmin = np.zeros((n, k))
-        wmax = np.zeros((n, k))
-        lag = np.zeros((n, 1))
-        eta = np.zeros((n, 1))
-        radius = np.zeros((n, 1))
-        c_xy = np.zeros(n)
-        c_z = np.zeros(n)
-        for i, af in enumerate(afs):
-            m = af.n_rotors
-            self._rotor_mask[i, :m] = True
-            kf[i, :m] = af.kf_n_per_radps2
-            km[i, :m] = af.km_nm_per_radps2
-            spin[i, :m] = np.asarray(af.rotor_spin, dtype=np.float64)
-            rpos[i, :m] = np.asarray(af.rotor_pos_m, dtype=np.float64)
-            wmin[i, :m] = af.min_rotor_speed_radps
-            wmax[i, :m] = af.max_rotor_speed_radps
-            lag[i, 0] = math.exp(-dt / af.motor_tau_s)
-            eta[i, 0] = af.powertrain_efficiency
-            radius[i, 0] = af.rotor_radius_m
-            c_xy[i] = af.drag_coeff_xy_n_per_mps2
-            c_z[i] = af.drag_coeff_z_n_per_mps2
-        self._kf, self._km, self._spin, self._rpos = kf, km, spin, rpos
-        self._wmin, self._wmax = wmin, wmax
-        self._lag = lag  # e^{−dt/τ}, (n, 1)
-        self._km_over_eta_s = km / eta  # electrical power per ω³, W/(rad/s)³
-        self._wh_per_w_step = dt / 3600.0  # energy of one step at 1 W, Wh
-        self._rotor_radius_m = radius
-        self._c_xy, self._c_z = c_xy, c_z
-        self._neg_drag_c = -np.stack([c_xy, c_xy, c_z], axis=1)  # (n, 3); rows zeroed when out
-        # Wrench per ω² (before ground effect): columns Fx Fy Fz τx τy τz, (n, k, 6).
-        # r × (0, 0, T) = (y T, −x T, 0); reaction torque −s k_m ω² about body z.
-        base = np.zeros((n, k, 6))
-        base[:, :, 2] = kf
-        base[:, :, 3] = kf * rpos[:, :, 1]
-        base[:, :, 4] = -kf * rpos[:, :, 0]
-        self._wrench_thrust = base  # scaled by the ground-effect factor per rotor
-        self._wrench_react = np.zeros((n, k, 6))
-        self._wrench_react[:, :, 5] = -spin * km
-        self._wrench_per_w2 = base + self._wrench_react
-
-        # Energy and battery.
+        self.limits = limits
+        self.dt_s = world.dt_s
+        self._rotors = _Rotors(afs, k, self.dt_s)
         self.battery_wh = (
             np.array([af.battery_wh for af in afs], dtype=np.float64)
             if battery_wh is None
@@ -574,68 +738,31 @@ class MultirotorSwarm:
             raise ScenarioError("fleet.battery_wh", self.battery_wh.tolist(), "numbers > 0")
         self._energy_wh = np.zeros(n)
         self._power_w = np.zeros(n)
-
-        # Rotor speeds.
         if initial_rotor_speed_radps is None:
             w0 = np.zeros((n, k))
             for i, af in enumerate(afs):
                 w0[i, : af.n_rotors] = af.hover_rotor_speed_radps
         else:
             w0 = np.broadcast_to(np.asarray(initial_rotor_speed_radps, np.float64), (n, k)).copy()
-        self._w = np.where(self._rotor_mask, w0, 0.0)
-
-        # Bodies.
+        self._w = np.where(self._rotors.mask, w0, 0.0)
         cid = self._cid
-        ids = []
-        for i, af in enumerate(afs):
-            b = load_body(cid, af, pos0[i], float(yaw0[i]))
-            ids.append(b)
+        ids = [load_body(cid, af, pos0[i], float(yaw0[i])) for i, af in enumerate(afs)]
         self.body_ids: tuple[int, ...] = tuple(ids)
         self._drone_of_body = {b: i for i, b in enumerate(ids)}
         # Height of each body's centre above the bottom of its collision shape.
-        self._bottom_offset_m = np.array(
+        bottom = np.array(
             [pos0[i, 2] - p.getAABB(b, -1, physicsClientId=cid)[0][2] for i, b in enumerate(ids)]
         )
-
-        self._status = np.full(n, _FLYING, dtype=np.int8)
-        self._status[pos0[:, 2] - self._bottom_offset_m <= 1e-3] = _LANDED
-        self._alive = np.ones(n, dtype=bool)
-        self._n_out = 0  #: drones that are out (a Python int: no array scan per block)
-        self._any_landed = bool((self._status == _LANDED).any())
+        self._st = _Status(n, pos0[:, 2] - bottom <= 1e-3, ids)
         self._obstacle_set = frozenset(world.obstacle_ids)
-        self._out_reason: list[OutReason | None] = [None] * n
-        self._events: list[CrashEvent] = []
-        self._powered_idx = np.arange(n)  # drones that get forces
-        self._powered_ids = list(ids)
-        self._read_idx = np.arange(n)  # drones whose bodies are read
-        self._read_ids = list(ids)
-
-        # State cache (world frame): one (n, 13) array [pos, quat, vel, omega_world] and
-        # views into it; the held aerodynamic wrench is in the body frame.
-        self._x = np.zeros((n, 13))
-        self._pos, self._quat = self._x[:, 0:3], self._x[:, 3:7]
-        self._vel, self._omega_w = self._x[:, 7:10], self._x[:, 10:13]
-        self._pos[:] = pos0
-        self._quat[:] = [p.getQuaternionFromEuler([0.0, 0.0, float(y)]) for y in yaw0]
-        # Rotation and body-rate caches, rewritten in place by every state read (rotation()
-        # and state() hand out copies).
-        self._rot9 = np.empty((n, 9))
-        self._rot = self._rot9.reshape(n, 3, 3)
-        self._omega_b = np.empty((n, 3))
+        self._s = _StateCache(pos0, yaw0)
+        self._s.set_bodies(np.arange(n), ids)
         self._zero_wind = np.zeros((n, 3))  # wind None: v − 0 is v exactly
         # |v|² screen of the divergence check (conservative, see _SPEED_SCREEN_MARGIN).
-        self._speed_sq_screen = self.max_speed_mps**2 * (1.0 - _SPEED_SCREEN_MARGIN)
-        self._set_read_packer()
-        self._state_step = -1  # world step of the cached state
-        # Held drag force, body frame, N: a view of [F_aero, 0, 0, 0] per drone (n, 6), the
-        # form the block adds to the wrench.
-        self._aero6 = np.zeros((n, 6))
-        self._aero_body = self._aero6[:, :3]
+        self._speed_sq_screen = limits.max_speed_mps**2 * (1.0 - _SPEED_SCREEN_MARGIN)
         self._wrench = np.zeros((n, 6))
         self._start_step = world.step_count
-        self._lag_pow_cache: dict[int, NDArray[np.float64]] = {}
-        self._powered_changed = False
-        self._read_state()
+        self._s.read(cid, world.step_count)
 
     # -- public read-only views --------------------------------------------------------
     @property
@@ -655,7 +782,7 @@ class MultirotorSwarm:
     @property
     def thrust_n(self) -> NDArray[np.float64]:
         """(n,) total rotor thrust during the last step, N."""
-        return self._wrench[:, 2] - self._aero_body[:, 2]
+        return self._wrench[:, 2] - self._s.aero_body[:, 2]
 
     @property
     def rotor_speed_radps(self) -> NDArray[np.float64]:
@@ -665,32 +792,38 @@ class MultirotorSwarm:
     @property
     def status(self) -> NDArray[np.int8]:
         """(n,) :class:`DroneStatus` values."""
-        return self._status.copy()
+        return self._st.status.copy()
 
     @property
     def alive(self) -> NDArray[np.bool_]:
         """(n,) True while a drone is FLYING or LANDED."""
-        return self._alive.copy()
+        return self._st.alive.copy()
 
     @property
     def landed(self) -> NDArray[np.bool_]:
         """(n,) True while a drone rests on the ground."""
-        return self._status == _LANDED
+        return self._st.status == _LANDED
 
     @property
     def out_reason(self) -> tuple[OutReason | None, ...]:
         """Per drone, why it is out (None while alive)."""
-        return tuple(self._out_reason)
+        return tuple(self._st.out_reason)
 
     @property
     def crash_events(self) -> tuple[CrashEvent, ...]:
         """Every exit so far, in order."""
-        return tuple(self._events)
+        return tuple(self._st.events)
 
     @property
     def t_s(self) -> float:
         """Simulated time since the swarm was created, s."""
         return (self._world.step_count - self._start_step) * self.dt_s
+
+    def _fresh(self) -> _StateCache:
+        s = self._s
+        if s.step != self._world.step_count:
+            s.read(self._cid, self._world.step_count)
+        return s
 
     def state(self) -> SwarmState:
         """The current true state (read from PyBullet if stale). Arrays are copies.
@@ -698,14 +831,9 @@ class MultirotorSwarm:
         Reading never changes the physics: calling this more or less often gives the same
         trajectory.
         """
-        if self._state_step != self._world.step_count:
-            self._read_state()
-        return SwarmState(
-            self._pos.copy(),
-            self._vel.copy(),
-            self._quat.copy(),
-            self._omega_b.copy(),  # Rᵀ ω_world, computed by the read
-        )
+        s = self._fresh()
+        # omega_b: Rᵀ ω_world, computed by the read
+        return SwarmState(s.pos.copy(), s.vel.copy(), s.quat.copy(), s.omega_b.copy())
 
     def rotation(self) -> NDArray[np.float64]:
         """(n, 3, 3) body-to-world rotation matrices of the current state (a copy).
@@ -713,9 +841,7 @@ class MultirotorSwarm:
         The same matrices :meth:`state`'s quaternions give, already computed for the drag
         term, so the autopilot need not convert the quaternions again.
         """
-        if self._state_step != self._world.step_count:
-            self._read_state()
-        return self._rot.copy()
+        return self._fresh().rot.copy()
 
     # -- control -----------------------------------------------------------------------
     def disable(self, drone: int, reason: OutReason = OutReason.DISABLED, detail: str = "") -> None:
@@ -739,28 +865,24 @@ class MultirotorSwarm:
         ----------
         rotor_speed_cmd
             (n, k) commanded rotor speeds, rad/s (clipped to each airframe's
-            [min, max]; ignored for drones that are out and for padded rotors).
+            [min, max]; ignored for drones that are out and for padded rotors). A
+            non-finite row takes that drone out (``non_finite``).
         wind_mps
             (n, 3) wind velocity at each drone, world frame, m/s; None = still air. Used at
             the aerodynamic refresh steps (every ``aero_every`` steps) inside the block.
         n_steps
             Physics steps to hold the command for, >= 1.
-
-        Raises
-        ------
-        SimulationFailure
-            Only with ``failure_policy = RAISE``: a non-finite command or a diverged state.
         """
         n, k = self.n, self.k
         cmd = np.asarray(rotor_speed_cmd, dtype=np.float64)
         if not cmd.flags.c_contiguous:  # the block kernel takes C-ordered arrays
             cmd = np.ascontiguousarray(cmd)
-        if cmd.shape != (n, k):
+        if cmd.shape != (n, k):  # a programming error of the caller, named like a bad input
             raise ScenarioError("rotor_speed_cmd", cmd.shape, f"an array of shape ({n}, {k})")
         if not math.isfinite(cmd.sum()):  # NaN/inf anywhere (a finite overflow: no-op below)
-            bad = np.flatnonzero(~np.isfinite(cmd).all(axis=1) & self._alive)
+            bad = np.flatnonzero(~np.isfinite(cmd).all(axis=1) & self._st.alive)
             for i in bad:
-                self._fail(int(i), OutReason.NON_FINITE, f"rotor command {cmd[i].tolist()}")
+                self._take_out(int(i), OutReason.NON_FINITE, f"rotor command {cmd[i].tolist()}")
             cmd = np.nan_to_num(cmd, nan=0.0, posinf=0.0, neginf=0.0)
         remaining = int(n_steps)
         if remaining < 1:
@@ -773,15 +895,6 @@ class MultirotorSwarm:
             self._run_block(cmd, m)
             remaining -= m
 
-    def _lag_powers(self, m: int) -> NDArray[np.float64]:
-        """(m, n): e^{−j dt/τ} for j = 1..m (numpy's power; cached per block length)."""
-        cached = self._lag_pow_cache.get(m)
-        if cached is None:
-            powers = self._lag[None, :, 0] ** np.arange(1, m + 1, dtype=np.float64)[:, None]
-            cached = np.ascontiguousarray(powers)
-            self._lag_pow_cache[m] = cached
-        return cached
-
     def _run_block(self, cmd: NDArray[np.float64], m: int) -> None:
         """m physics steps under one command, with the aerodynamic terms held.
 
@@ -791,7 +904,7 @@ class MultirotorSwarm:
         over the block's wrench rows, and, only when a battery may run out inside the
         block, the energy update.
         """
-        n = self.n
+        n, r, st = self.n, self._rotors, self._st
         wrench = np.empty((m, n, 6))
         power = np.empty((m, n))
         e = np.empty((m, n))
@@ -799,23 +912,10 @@ class MultirotorSwarm:
         # The battery can only run out inside this block if it has run out at its end;
         # then (rarely) the energy is updated and checked on every step.
         check_battery = _block_kernel(
-            cmd,
-            self._w,
-            self._wmin,
-            self._wmax,
-            self._lag_powers(m),
-            self._wrench_per_w2,
-            self._aero6,
-            self._km_over_eta_s,
-            self._wh_per_w_step,
-            self._energy_wh,
-            self.battery_wh,
-            wrench,
-            power,
-            e,
-            w_end,
-        )
-
+            cmd, self._w, r.wmin, r.wmax, r.lag_powers(m), r.wrench_per_w2, self._s.aero6,
+            r.km_over_eta_s, r.wh_per_w_step, self._energy_wh, self.battery_wh,
+            wrench, power, e, w_end,
+        )  # fmt: skip
         cid = self._cid
         apply_f, apply_t, frame, zero = (
             p.applyExternalForce,
@@ -824,8 +924,8 @@ class MultirotorSwarm:
             _ZERO3,
         )
         world_step, contact_points = self._world.step, p.getContactPoints
-        self._powered_changed = False
-        ids, ft = self._block_rows(wrench, 0)
+        st.powered_changed = False
+        ids, ft = _block_rows(wrench, 0, st)
         for j in range(m):
             # ft yields F_0, τ_0, F_1, τ_1, ... over the whole block (3-tuples, from the
             # wrench buffer): zip(ids, ft, ft) pairs them and takes exactly one step's
@@ -839,81 +939,34 @@ class MultirotorSwarm:
                 self._check_battery()
             # All pairs (bodyA = bodyB = -1, any link = -2), positionally.
             contacts = contact_points(-1, -1, -2, -2, cid)
-            if contacts or self._any_landed:
+            if contacts or st.any_landed:
                 self._check_contacts(contacts)
-            if self._powered_changed:  # a drone went out: it gets no more force or energy
-                self._powered_changed = False
-                out = ~self._alive
+            if st.powered_changed:  # a drone went out: it gets no more force or energy
+                st.powered_changed = False
+                out = ~st.alive
                 e[j + 1 :, out] = e[j, out]  # no energy after this step
                 power[:, out] = 0.0
                 wrench[:, out] = 0.0
-                ids, ft = self._block_rows(wrench, j + 1)
+                ids, ft = _block_rows(wrench, j + 1, st)
         self._energy_wh = e[-1].copy()
-        if self._n_out:
-            w_end[~self._alive] = 0.0
+        if st.n_out:
+            w_end[~st.alive] = 0.0
         self._w = w_end
         self._wrench = wrench[-1]
         self._power_w = power[-1]
 
-    def _block_rows(
-        self, wrench: NDArray[np.float64], start: int
-    ) -> tuple[list[int], Iterator[tuple[float, float, float]]]:
-        """Body ids of the powered drones and an iterator over their forces and torques.
-
-        ``wrench`` is step-major (m, n, 6); the iterator yields, for steps ``start``..m−1
-        in order, ``F_0, τ_0, F_1, τ_1, ...`` over the powered drones (3-tuples, body frame,
-        N and N m). Unpacked lazily from the buffer: a float tuple is cheaper to build than
-        the nested lists of ``tolist()``, and PyBullet reads either as a sequence.
-        """
-        idx = self._powered_idx
-        # (Mixed slice + index gives a strided result: the buffer must be C-ordered.)
-        sel = wrench[start:] if idx.size == self.n else np.ascontiguousarray(wrench[start:, idx])
-        return self._powered_ids, _UNPACK_VEC3(sel)
-
     def _check_battery(self) -> None:
-        if (self._energy_wh >= self.battery_wh).any():
-            for i in np.flatnonzero((self._energy_wh >= self.battery_wh) & self._alive):
+        e, cap = self._energy_wh, self.battery_wh
+        if (e >= cap).any():
+            for i in np.flatnonzero((e >= cap) & self._st.alive):
                 self._take_out(
-                    int(i),
-                    OutReason.BATTERY_EMPTY,
-                    f"used {self._energy_wh[i]:.1f} Wh of {self.battery_wh[i]:.1f} Wh",
+                    int(i), OutReason.BATTERY_EMPTY, f"used {e[i]:.1f} Wh of {cap[i]:.1f} Wh"
                 )
 
     # -- internals ---------------------------------------------------------------------
-    def _read_state(self) -> None:
-        """Read every body that is still in the world (two PyBullet calls per body).
-
-        The floats go straight into the state cache (all bodies read) or a scratch row
-        block (some removed) through one ``struct.pack_into``: cheaper than building an
-        array from the list. R and the body rate then come from one compiled call.
-        """
-        cid = self._cid
-        get_pq, get_v = p.getBasePositionAndOrientation, p.getBaseVelocity
-        flat: list[float] = []
-        for b in self._read_ids:
-            pos, q = get_pq(b, cid)
-            v, om = get_v(b, cid)
-            flat += pos
-            flat += q
-            flat += v
-            flat += om
-        if flat:
-            self._read_pack(self._read_buf, 0, *flat)
-            if self._read_buf is not self._x:
-                self._x[self._read_idx] = self._read_buf
-        _rotation_kernel(self._x, self._rot9, self._omega_b)
-        self._state_step = self._world.step_count
-
-    def _set_read_packer(self) -> None:
-        """The packer and target of :meth:`_read_state` for the bodies now in the world."""
-        c = self._read_idx.size
-        self._read_pack = struct.Struct(f"{13 * c}d").pack_into
-        self._read_buf = self._x if c == self.n else np.empty((c, 13))
-
     def _refresh_aero(self, wind_mps: ArrayLike | None) -> None:
         """Read the state, check it, and recompute the held drag and ground-effect terms."""
-        if self._state_step != self._world.step_count:
-            self._read_state()
+        s = self._fresh()
         if wind_mps is None:
             wind = self._zero_wind
         else:
@@ -925,51 +978,24 @@ class MultirotorSwarm:
         # the held [F_aero, 0, 0, 0] rows; −[c_xy, c_xy, c_z] is zero for drones that are
         # out. The kernel first screens the state (a conservative superset of the exact
         # divergence checks); only if that flags a drone do the exact checks run, before
-        # the drag as always (they may take drones out, or raise with the old force held).
-        args = (self._x, wind, self._neg_drag_c, self._rot9, self._alive, self.max_abs_pos_m)
-        flags = _aero_kernel(*args, self._speed_sq_screen, True, self._aero6)
+        # the drag as always (they may take drones out).
+        alive = self._st.alive
+        args = (s.x, wind, self._rotors.neg_drag_c, s.rot9, alive, self.limits.max_abs_pos_m)
+        flags = _aero_kernel(*args, self._speed_sq_screen, True, s.aero6)
         if flags == 1:
-            self._check_divergence()
-            flags = _aero_kernel(*args, self._speed_sq_screen, False, self._aero6)
-        # A NaN wind must not reach PyBullet. The held force is cleaned before a failure
-        # is reported (RAISE must not leave NaN).
+            for i, reason, detail in s.divergence(alive, self.limits):
+                self._take_out(i, reason, detail)
+            flags = _aero_kernel(*args, self._speed_sq_screen, False, s.aero6)
+        # A NaN wind must not reach PyBullet: the held force is cleaned first.
         if flags == 2:
-            aero = self._aero_body
-            bad = np.flatnonzero(~np.isfinite(aero).all(axis=1) & self._alive)
+            aero = s.aero_body
+            bad = np.flatnonzero(~np.isfinite(aero).all(axis=1) & alive)
             details = [(int(i), f"aerodynamic force {aero[i]}") for i in bad]
             np.nan_to_num(aero, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             for i, detail in details:
-                self._fail(i, OutReason.NON_FINITE, detail)
+                self._take_out(i, OutReason.NON_FINITE, detail)
         if self.ground_effect:
-            # Rotor height above ground: z + (R r_i)_z = z + R[2, :] · r_i
-            h = self._pos[:, 2:3] + np.einsum("nj,nkj->nk", self._rot[:, 2, :], self._rpos)
-            ge = ground_effect_factor(h, self._rotor_radius_m)
-            self._wrench_per_w2 = self._wrench_thrust * ge[:, :, None] + self._wrench_react
-
-    def _check_divergence(self) -> None:
-        """The exact divergence / non-finite checks (run when the kernel's screen flags)."""
-        alive = self._alive
-        finite = np.isfinite(self._pos).all(1) & np.isfinite(self._vel).all(1)
-        finite &= np.isfinite(self._quat).all(1) & np.isfinite(self._omega_w).all(1)
-        if not finite[alive].all():
-            for i in np.flatnonzero(alive & ~finite):
-                self._fail(int(i), OutReason.NON_FINITE, "non-finite state from the physics")
-        with np.errstate(invalid="ignore"):
-            far = np.abs(self._pos).max(axis=1) > self.max_abs_pos_m
-            fast = np.einsum("ni,ni->n", self._vel, self._vel) > self.max_speed_mps**2
-            inverted = self._rot[:, 2, 2] < 0.0
-        bad = self._alive & finite & (far | fast | inverted)
-        for i in np.flatnonzero(bad):
-            if far[i] or fast[i]:
-                self._fail(
-                    int(i),
-                    OutReason.DIVERGED,
-                    f"|pos| = {np.abs(self._pos[i]).max():.3g} m, |v| = "
-                    f"{np.linalg.norm(self._vel[i]):.3g} m/s beyond "
-                    f"({self.max_abs_pos_m:g} m, {self.max_speed_mps:g} m/s)",
-                )
-            else:
-                self._fail(int(i), OutReason.INVERTED, f"body z·up = {self._rot[i, 2, 2]:.3f}")
+            self._rotors.ground_effect(s.pos[:, 2:3], s.rot)
 
     def _check_contacts(self, contacts: Sequence[Sequence[object]] | None = None) -> None:
         """Classify the contacts of the last step: landing, impact, obstacle, collision.
@@ -978,31 +1004,16 @@ class MultirotorSwarm:
         """
         if contacts is None:
             contacts = p.getContactPoints(physicsClientId=self._cid)
-        status = self._status
+        st = self._st
+        status = st.status
         if not contacts:  # the common case: everyone in the air
-            if self._any_landed:
+            if st.any_landed:
                 status[status == _LANDED] = _FLYING
-                self._any_landed = False
+                st.any_landed = False
             return
-        on_ground: set[int] = set()
-        drone_of = self._drone_of_body
-        ground = self._world.ground_id
-        obstacles = self._obstacle_set
-        hits: dict[int, tuple[OutReason, str]] = {}
-        for c in contacts:
-            a, b, dist = c[1], c[2], c[8]
-            if dist > _CONTACT_TOL_M:  # a manifold point not (yet) touching
-                continue
-            for me, other in ((a, b), (b, a)):
-                i = drone_of.get(me)
-                if i is None or status[i] == _OUT:
-                    continue
-                if other == ground:
-                    on_ground.add(i)
-                elif other in obstacles:
-                    hits.setdefault(i, (OutReason.OBSTACLE, f"hit obstacle body {other}"))
-                elif other in drone_of:
-                    hits.setdefault(i, (OutReason.COLLISION, f"hit drone {drone_of[other]}"))
+        on_ground, hits = _classify_contacts(
+            contacts, status, self._drone_of_body, self._world.ground_id, self._obstacle_set
+        )
         for i, (reason, detail) in sorted(hits.items()):
             self._take_out(i, reason, detail)
             on_ground.discard(i)
@@ -1014,65 +1025,26 @@ class MultirotorSwarm:
             if status[i] != _FLYING:
                 continue
             # The touch is judged on the velocity of the last state read (pre-contact).
-            v = self._vel[i]
-            up = self._rot[i, 2, 2]
-            vh = math.hypot(v[0], v[1])
-            if (
-                -v[2] > self.crash_vertical_speed_mps
-                or vh > self.crash_horizontal_speed_mps
-                or up < self.crash_cos_tilt
-            ):
-                self._take_out(
-                    i,
-                    OutReason.GROUND_IMPACT,
-                    f"touched ground at v_z = {v[2]:.2f} m/s, v_h = {vh:.2f} m/s, "
-                    f"tilt = {math.degrees(math.acos(max(-1.0, min(1.0, up)))):.0f} deg",
-                )
+            why = self.limits.impact(self._s.vel[i], self._s.rot[i, 2, 2])
+            if why is not None:
+                self._take_out(i, OutReason.GROUND_IMPACT, why)
             else:
                 status[i] = _LANDED
-        self._any_landed = bool((status == _LANDED).any())
-
-    def _fail(self, i: int, reason: OutReason, detail: str) -> None:
-        if self._status[i] == _OUT:
-            return
-        if self.failure_policy is FailurePolicy.RAISE:
-            raise SimulationFailure(
-                f"drone {i} ({self.airframes[i].name}) {reason.value} at t = {self.t_s:.3f} s: "
-                f"{detail}"
-            )
-        self._take_out(i, reason, detail)
+        st.any_landed = bool((status == _LANDED).any())
 
     def _take_out(self, i: int, reason: OutReason, detail: str) -> None:
-        if self._status[i] == _OUT:
+        """Drone ``i`` leaves the flight (once): an event, no more thrust, body removed."""
+        if self._st.status[i] == _OUT:
             return
-        v = self._vel[i]
+        v = self._s.vel[i]
         speed = float(np.sqrt(v @ v)) if np.isfinite(v).all() else math.nan
-        event = CrashEvent(self.t_s, i, reason, detail, speed)
-        self._events.append(event)
+        self._st.events.append(CrashEvent(self.t_s, i, reason, detail, speed))
         level = logging.WARNING if reason in _FAILURES else logging.INFO
         log.log(level, "drone %d (%s) out: %s (%s)", i, self.airframes[i].name, reason, detail)
-        self._status[i] = _OUT
-        self._alive[i] = False
-        self._n_out += 1
-        self._out_reason[i] = reason
-        # No more thrust: a zero speed range makes the motor command 0 (the rotors spin down
-        # through the lag, but no force is applied to an out drone anyway).
-        self._wmin[i] = 0.0
-        self._wmax[i] = 0.0
+        self._st.take_out(i, reason, self.body_ids)
+        self._rotors.switch_off(i)
         self._w[i] = 0.0
-        self._aero_body[i] = 0.0
-        self._neg_drag_c[i] = 0.0
-        self._powered_changed = True
-        self._powered_idx = np.flatnonzero(self._alive)
-        self._powered_ids = [self.body_ids[j] for j in self._powered_idx]
-        if self.out_policy is OutPolicy.REMOVE or reason in _FAILURES:
-            # A diverged body is removed whatever the policy: its state cannot be trusted.
-            p.removeBody(self.body_ids[i], physicsClientId=self._cid)
-            self._drone_of_body.pop(self.body_ids[i], None)
-            self._read_mask_remove(i)
-
-    def _read_mask_remove(self, i: int) -> None:
-        idx = self._read_idx[self._read_idx != i]
-        self._read_idx = idx
-        self._read_ids = [self.body_ids[j] for j in idx]
-        self._set_read_packer()
+        self._s.aero_body[i] = 0.0
+        p.removeBody(self.body_ids[i], physicsClientId=self._cid)
+        self._drone_of_body.pop(self.body_ids[i], None)
+        self._s.remove(i, self.body_ids)

@@ -59,18 +59,18 @@ def gnss_params_from_config(gc: GnssConfig) -> GnssParams:
         v = getattr(gc, key)
         if v is not None:
             over[key] = float(v)
-    base = gnss_preset(gc.preset.value, **over)
+    base = gnss_preset(gc.preset, **over)
     if gc.sigma_m is None:
         return base
     sigma = float(gc.sigma_m)
     total = base.total_sigma_m
     if total > 0:
         white, bias = base.sigma_m * sigma / total, base.bias_sigma_m * sigma / total
-        return gnss_preset(gc.preset.value, **over, sigma_m=white, bias_sigma_m=bias)
+        return gnss_preset(gc.preset, **over, sigma_m=white, bias_sigma_m=bias)
     white = 0.5 * sigma
     bias = math.sqrt(max(sigma * sigma - white * white, 0.0))
     return gnss_preset(
-        gc.preset.value,
+        gc.preset,
         **over,
         sigma_m=white,
         sigma_v_m=1.5 * white,

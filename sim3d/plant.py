@@ -161,7 +161,7 @@ from .multirotor import DroneStatus, MultirotorSwarm, OutReason
 from .navigation import BARO_SIGMA_M, Navigation, gnss_params_from_config
 from .spawn import spawn_apart, spawn_clear
 from .telemetry import HEADING_MIN_SPEED_MPS, Telemetry
-from .wind import ConstantWind, NoWind, WindField, make_wind
+from .wind import ConstantWind, NoWind, WindField, wind_from_config
 from .world import World, check_rates
 
 __all__ = [
@@ -251,7 +251,12 @@ class PhysicsPlant:
         self._fence = Geofence(spec.area.polygon, brake, gnss.total_sigma_m, enabled=geofence)
         self._nbr = NeighbourGuard(half_span, brake, gnss.total_sigma_m, enabled=neighbour_guard)
         self._swarm = self._spawn(airframes, half_span, gnss)
-        self._wind: WindField = self._make_wind()
+        self._wind: WindField = wind_from_config(
+            spec.wind,
+            rng=rng_for(int(spec.seed), Stream.WIND),
+            altitude_m=float(spec.altitude_m),
+            dt_s=1.0 / self.autopilot_hz,
+        )
         # A steady uniform field is sampled once (the hot loop then skips the call).
         self._wind_steady = isinstance(self._wind, ConstantWind | NoWind)
         self._link = Telemetry(
@@ -296,23 +301,6 @@ class PhysicsPlant:
         )
         self._nav = Navigation(gnss, swarm, self.physics_hz, self.autopilot_hz, int(spec.seed))
         return swarm
-
-    def _make_wind(self) -> WindField:
-        wc = self._spec.wind
-        return make_wind(
-            wc.model.value,
-            rng=rng_for(int(self._spec.seed), Stream.WIND),
-            speed_mps=wc.speed_mps,
-            from_deg=wc.from_deg,
-            gust_amplitude_mps=wc.gust_amplitude_mps,
-            gust_length_m=wc.gust_length_m,
-            gust_start_s=wc.gust_start_s,
-            altitude_m=float(self._spec.altitude_m),
-            airspeed_mps=wc.turbulence_airspeed_mps,
-            dt_s=1.0 / self.autopilot_hz,
-            shear_exponent=wc.shear_exponent if wc.shear_exponent > 0 else None,
-            shear_ref_height_m=wc.shear_ref_height_m,
-        )
 
     def _start(self) -> None:
         """Initial state, first fix, the pre-flight reports and the first log sample."""
@@ -395,20 +383,9 @@ class PhysicsPlant:
         return self._nav.timeout_s
 
     @property
-    def fence_margin_m(self) -> float:
-        """The geofence's margin inside Ω, m (it runs on the nav solution: + 3σ)."""
-        return self._fence.margin_m
-
-    @property
-    def obstacle_guard(self) -> bool:
-        return self._obstacle.enabled
-
-    @property
-    def geofence(self) -> bool:
-        return self._fence.enabled
-
-    @property
     def neighbour_guard(self) -> bool:
+        """Whether the neighbour guard runs (the obstacle guard and the fence: ``_obstacle``,
+        ``_fence``)."""
         return self._nbr.enabled
 
     # -- the tick: the multi-rate loop ---------------------------------------------------
@@ -589,7 +566,7 @@ class PhysicsPlant:
             "guard_steps": int(self._obstacle.hits.sum()),
             "geofence_steps": int(self._fence.hits.sum()),
             "neighbour_guard_steps": int(self._nbr.hits.sum()),
-            "geofence_margin_m": float(self.fence_margin_m),
+            "geofence_margin_m": float(self._fence.margin_m),
             "max_outside_m": float(self._fence.max_outside_m.max()),
         }
         out |= {k: flight[k] for k in list(flight)[5:]}  # reports against the truth

@@ -34,6 +34,7 @@ import scipy.linalg
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
+from chaoswarm.core.config import WindConfig, WindModel
 from chaoswarm.core.errors import ScenarioError
 
 __all__ = [
@@ -46,9 +47,9 @@ __all__ = [
     "NoWind",
     "ShearedWind",
     "WindField",
-    "WindModel",
     "dryden_params",
     "make_wind",
+    "wind_from_config",
     "wind_velocity_enu",
 ]
 
@@ -560,17 +561,8 @@ class ShearedWind:
         self.inner.reset()
 
 
-class WindModel(StrEnum):
-    """Scenario value of ``wind.model``."""
-
-    NONE = "none"
-    CONSTANT = "constant"
-    GUST = "gust"
-    DRYDEN = "dryden"
-
-
 def make_wind(
-    model: str,
+    model: WindModel,
     *,
     rng: np.random.Generator,
     speed_mps: float = 0.0,
@@ -578,13 +570,9 @@ def make_wind(
     gust_amplitude_mps: float = 0.0,
     gust_length_m: float = 30.0,
     gust_start_s: float = 0.0,
-    gust_from_deg: float | None = None,
-    gust_travel_speed_mps: float | None = None,
-    gust_shape: str = "ramp_hold",
     altitude_m: float = 30.0,
     airspeed_mps: float = 10.0,
     dt_s: float = 0.02,
-    turbulence_w20_mps: float | None = None,
     shear_exponent: float | None = None,
     shear_ref_height_m: float = 10.0,
 ) -> WindField:
@@ -593,18 +581,17 @@ def make_wind(
     Parameters
     ----------
     model
-        ``"none"``, ``"constant"``, ``"gust"`` or ``"dryden"`` (:class:`WindModel`).
+        :class:`chaoswarm.core.config.WindModel` (its value is accepted too).
     rng
         Generator of the WIND stream (used by ``"dryden"`` only).
     speed_mps, from_deg
         Mean wind speed (m/s, >= 0) and the compass bearing it blows FROM (deg).
-    gust_amplitude_mps, gust_length_m, gust_start_s, gust_travel_speed_mps, gust_shape
-        :class:`DiscreteGust` parameters.
-    gust_from_deg
-        Bearing the gust blows FROM (deg), horizontal; None: along the mean wind.
-    altitude_m, airspeed_mps, dt_s, turbulence_w20_mps
-        :class:`DrydenWind` parameters (nominal height, nominal airspeed, sample period,
-        W20; W20 defaults to ``speed_mps``).
+    gust_amplitude_mps, gust_length_m, gust_start_s
+        :class:`DiscreteGust` parameters (a ramp-and-hold gust along the mean wind,
+        travelling with it).
+    altitude_m, airspeed_mps, dt_s
+        :class:`DrydenWind` parameters (nominal height, nominal airspeed, sample period;
+        W20 = ``speed_mps``).
     shear_exponent, shear_ref_height_m
         If ``shear_exponent`` is given, wrap the field in :class:`ShearedWind`.
 
@@ -615,15 +602,9 @@ def make_wind(
         offending ``wind.*`` entry.
     """
     try:
-        kind = WindModel(str(model).lower())
+        kind = WindModel(model)
     except ValueError:
         raise ScenarioError("wind.model", model, f"one of {[m.value for m in WindModel]}") from None
-    try:
-        shape = GustShape(str(gust_shape).lower())
-    except ValueError:
-        raise ScenarioError(
-            "wind.gust_shape", gust_shape, f"one of {[s.value for s in GustShape]}"
-        ) from None
     if not math.isfinite(from_deg):
         raise ScenarioError("wind.from_deg", from_deg, "a finite angle in degrees")
     mean = ConstantWind(float(speed_mps), math.radians(from_deg))
@@ -633,19 +614,11 @@ def make_wind(
     elif kind is WindModel.CONSTANT:
         wind = mean
     elif kind is WindModel.GUST:
-        direction = None
-        if gust_from_deg is not None:
-            if not math.isfinite(gust_from_deg):
-                raise ScenarioError("wind.gust_from_deg", gust_from_deg, "a finite angle")
-            direction = tuple(wind_velocity_enu(1.0, math.radians(gust_from_deg)))
         wind = DiscreteGust(
             mean,
             amplitude_mps=float(gust_amplitude_mps),
             length_m=float(gust_length_m),
             start_s=float(gust_start_s),
-            direction_enu=direction,
-            travel_speed_mps=gust_travel_speed_mps,
-            shape=shape,
         )
     else:
         wind = DrydenWind(
@@ -654,8 +627,31 @@ def make_wind(
             airspeed_mps=float(airspeed_mps),
             dt_s=float(dt_s),
             rng=rng,
-            w20_mps=turbulence_w20_mps,
         )
     if shear_exponent is not None:
         wind = ShearedWind(wind, ref_height_m=shear_ref_height_m, exponent=shear_exponent)
     return wind
+
+
+def wind_from_config(
+    wc: WindConfig, *, rng: np.random.Generator, altitude_m: float, dt_s: float
+) -> WindField:
+    """The wind field of a scenario's ``[wind]`` table (:func:`make_wind`).
+
+    ``rng``: the WIND stream; ``altitude_m``: the mission altitude (Dryden's nominal
+    height), m; ``dt_s``: the autopilot period (Dryden's sample period), s.
+    """
+    return make_wind(
+        wc.model,
+        rng=rng,
+        speed_mps=wc.speed_mps,
+        from_deg=wc.from_deg,
+        gust_amplitude_mps=wc.gust_amplitude_mps,
+        gust_length_m=wc.gust_length_m,
+        gust_start_s=wc.gust_start_s,
+        altitude_m=float(altitude_m),
+        airspeed_mps=wc.turbulence_airspeed_mps,
+        dt_s=dt_s,
+        shear_exponent=wc.shear_exponent if wc.shear_exponent > 0 else None,
+        shear_ref_height_m=wc.shear_ref_height_m,
+    )

@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from chaoswarm.core.airframes import load_airframe
-from sim3d.multirotor import MultirotorSwarm, OutPolicy, OutReason
+from sim3d.multirotor import MultirotorSwarm, OutReason
 from sim3d.world import World
 
 pytestmark = pytest.mark.physics
@@ -74,7 +74,6 @@ def _glancing_pass(block: int) -> tuple[list[tuple[str, int, float]], np.ndarray
             [af, af],
             [[-2.0, 0.0, 10.0], [2.0, 0.5, 10.0]],
             aero_every=5,
-            out_policy=OutPolicy.FALL,
         )
         p.resetBaseVelocity(s.body_ids[0], [8.0, 0, 0], [0, 0, 0], physicsClientId=w.cid)
         p.resetBaseVelocity(s.body_ids[1], [-8.0, 0, 0], [0, 0, 0], physicsClientId=w.cid)

@@ -23,7 +23,6 @@ from hypothesis import strategies as st
 from chaoswarm.core.airframes import load_airframe
 from sim3d.multirotor import (
     MultirotorSwarm,
-    OutPolicy,
     _aero_kernel,
     _block_kernel,
     _rotation_kernel,
@@ -305,7 +304,6 @@ def _fly(block: int) -> tuple[list[tuple[str, int, float]], np.ndarray, np.ndarr
             [[-2.0, 0.0, 10.0], [2.0, 0.3, 10.0], [0.0, 10.0, 10.0], [0.0, -10.0, 10.0]],
             aero_every=5,
             battery_wh=battery,
-            out_policy=OutPolicy.REMOVE,
         )
         p.resetBaseVelocity(s.body_ids[0], [8.0, 0, 0], [0, 0, 0], physicsClientId=w.cid)
         p.resetBaseVelocity(s.body_ids[1], [-8.0, 0, 0], [0, 0, 0], physicsClientId=w.cid)

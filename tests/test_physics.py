@@ -15,13 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
-from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
 from sim3d.multirotor import (
     DroneStatus,
-    FailurePolicy,
     MultirotorSwarm,
-    OutPolicy,
     OutReason,
     ground_effect_factor,
     quat_to_rotmat,
@@ -251,14 +249,15 @@ def test_two_drones_colliding_are_both_out() -> None:
     af = load_airframe("x500")
     with World() as w:
         start = [[-2.0, 0, 10.0], [2.0, 0, 10.0], [0.0, 20.0, 10.0]]
-        s = MultirotorSwarm(w, [af] * 3, start, out_policy=OutPolicy.FALL)
+        s = MultirotorSwarm(w, [af] * 3, start)
         wind = np.array([[15.0, 0, 0], [-15.0, 0, 0], [0, 0, 0]])
         for _ in range(2 * 240):
             s.step(hover_cmd(s), wind)
         assert s.alive.tolist() == [False, False, True]
         assert {e.reason for e in s.crash_events} == {OutReason.COLLISION}
-        # FALL keeps the wrecks as debris: they drop while the third hovers.
-        assert s.state().pos_m[:2, 2].max() < 10.0 - 0.5
+        # The wrecks leave the world: nothing touches any more, the third hovers on.
+        assert len(p.getContactPoints(physicsClientId=w.cid)) == 0
+        assert abs(s.state().pos_m[2, 2] - 10.0) < 0.1
 
 
 def test_hard_ground_impact_is_a_crash_and_a_soft_touchdown_a_landing() -> None:
@@ -294,18 +293,6 @@ def test_nan_command_marks_that_drone_failed_and_the_rest_fly_on() -> None:
         assert s.out_reason[0] is OutReason.NON_FINITE and s.alive[1]
         assert np.isfinite(s.state().pos_m).all()
         assert abs(s.state().pos_m[1, 2] - 10.0) < 1e-6
-
-
-def test_nan_wind_and_nan_command_raise_simulation_failure_when_asked() -> None:
-    af = load_airframe("x500")
-    with World() as w:
-        s = MultirotorSwarm(w, [af], [[0, 0, 10.0]], failure_policy=FailurePolicy.RAISE)
-        with pytest.raises(SimulationFailure, match="non_finite"):
-            s.step(hover_cmd(s), np.array([[np.nan, 0.0, 0.0]]))
-    with World() as w:
-        s = MultirotorSwarm(w, [af], [[0, 0, 10.0]], failure_policy=FailurePolicy.RAISE)
-        with pytest.raises(SimulationFailure, match="rotor command"):
-            s.step(np.full((1, 4), np.inf))
 
 
 def test_a_diverging_state_is_a_failure_with_its_reason() -> None:

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 import sim3d.wind as wind_mod
+from chaoswarm.core.config import WindModel
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import Stream, rng_for
 from sim3d.wind import (
@@ -293,12 +294,12 @@ def test_shear_leaves_the_gust_unscaled() -> None:
 
 def test_factory_builds_each_model() -> None:
     rng = rng_for(0, Stream.WIND)
-    assert isinstance(make_wind("none", rng=rng), NoWind)
-    c = make_wind("constant", speed_mps=3.0, from_deg=0.0, rng=rng)
+    assert isinstance(make_wind(WindModel.NONE, rng=rng), NoWind)
+    c = make_wind(WindModel.CONSTANT, speed_mps=3.0, from_deg=0.0, rng=rng)
     np.testing.assert_allclose(c.mean_mps, [0.0, -3.0, 0.0], atol=1e-12)
-    g = make_wind("Gust", speed_mps=3.0, gust_amplitude_mps=2.0, gust_from_deg=90.0, rng=rng)
+    g = make_wind(WindModel.GUST, speed_mps=3.0, gust_amplitude_mps=2.0, rng=rng)
     assert isinstance(g, DiscreteGust)
-    d = make_wind("dryden", speed_mps=3.0, rng=rng, shear_exponent=1 / 7)
+    d = make_wind(WindModel.DRYDEN, speed_mps=3.0, rng=rng, shear_exponent=1 / 7)
     assert isinstance(d, ShearedWind) and isinstance(d.inner, DrydenWind)
     for w in (c, g, d):
         assert isinstance(w, WindField)
@@ -309,7 +310,6 @@ def test_factory_builds_each_model() -> None:
     [
         ({"model": "hurricane"}, "wind.model"),
         ({"model": "constant", "speed_mps": -2.0}, "wind.speed_mps"),
-        ({"model": "gust", "speed_mps": 2.0, "gust_shape": "square"}, "wind.gust_shape"),
         (
             {"model": "gust", "speed_mps": 2.0, "gust_amplitude_mps": -1.0},
             "wind.gust_amplitude_mps",
