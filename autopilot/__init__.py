@@ -25,7 +25,6 @@ from autopilot.cascade import (
     crab_compensate,
     quat_xyzw_to_rotmat,
     world_to_body,
-    wrap_to_pi,
 )
 from autopilot.design import (
     DesignError,
@@ -70,5 +69,4 @@ __all__ = [
     "predicted_velocity_step",
     "quat_xyzw_to_rotmat",
     "world_to_body",
-    "wrap_to_pi",
 ]

@@ -5,7 +5,7 @@ Why compiled: for 3 to 30 drones a vectorised numpy step costs numpy's per-call 
 a few hundred floating-point operations. One ``@njit`` loop over the drones does the work
 in a few microseconds (docs/benchmarks.md, issue #4's throughput target).
 
-These kernels compute the equations of :meth:`autopilot.cascade.Cascade._reference_step`
+These kernels compute the equations of the reference form in tests/oracles/cascade_reference.py
 and :meth:`autopilot.mixer.Mixer.mix` (the readable numpy forms, which stay the
 specification). ``tests/test_fast_paths.py`` checks that they agree to round-off on
 random saturated and unsaturated states, for diagonal and full inertia and for quad and
@@ -231,7 +231,7 @@ def cascade_kernel(
     ``wind`` (n, 2) m/s (ignored without ``F_CRAB``); integrators (n, 3) and the previous
     yaw setpoint (n,). ``gains`` (7, 3): rows kp_v, ki_v, bound_v, kp_r, ki_r, kd_r,
     bound_r (columns x, y, z / roll, pitch, yaw); ``inertia`` J (3, 3); mixer matrices as
-    in :func:`mix_one`. The equations, line by line, are in ``Cascade._reference_step``.
+    in :func:`mix_one`. The equations, line by line, are in tests/oracles/cascade_reference.py.
     """
     n = pos.shape[0]
     k = inverse.shape[0]

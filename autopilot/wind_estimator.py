@@ -31,7 +31,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
-from autopilot.cascade import crab_compensate, wrap_to_pi
+from autopilot.cascade import crab_compensate
+from chaoswarm.core.angles import wrap_angle
 
 
 class Backend(StrEnum):
@@ -117,7 +118,7 @@ class WindEstimator:
     ) -> NDArray[np.float64]:
         """(n,) crab angle wrap(heading - track) that the current estimate calls for."""
         _, heading = crab_compensate(track_rad, ground_speed_mps, self.estimate_mps)
-        return wrap_to_pi(heading - np.asarray(track_rad, dtype=np.float64))
+        return wrap_angle(heading - np.asarray(track_rad, dtype=np.float64))
 
     # ------------------------------------------------------------------ filter
     def update(

@@ -64,7 +64,6 @@ __all__ = [
     "SwarmState",
     "ground_effect_factor",
     "load_body",
-    "quat_to_rotmat",
     "yaw_from_quat",
 ]
 
@@ -137,53 +136,6 @@ class SwarmState(NamedTuple):
 
 
 # -- small vectorised helpers ----------------------------------------------------------
-def _qq_to_r() -> NDArray[np.float64]:
-    """(16, 9) map from the outer product q qᵀ (flattened) to R (flattened), unit q = (x, y, z, w).
-
-    For a unit quaternion every entry of R is a quadratic form in q, e.g.
-    R00 = ww + xx − yy − zz and R01 = 2 (xy − wz), so R = (q qᵀ) · C is one matmul.
-    """
-    x, y, z, w = range(4)
-    terms = {
-        (0, 0): [(w, w, 1), (x, x, 1), (y, y, -1), (z, z, -1)],
-        (0, 1): [(x, y, 2), (w, z, -2)],
-        (0, 2): [(x, z, 2), (w, y, 2)],
-        (1, 0): [(x, y, 2), (w, z, 2)],
-        (1, 1): [(w, w, 1), (x, x, -1), (y, y, 1), (z, z, -1)],
-        (1, 2): [(y, z, 2), (w, x, -2)],
-        (2, 0): [(x, z, 2), (w, y, -2)],
-        (2, 1): [(y, z, 2), (w, x, 2)],
-        (2, 2): [(w, w, 1), (x, x, -1), (y, y, -1), (z, z, 1)],
-    }
-    c = np.zeros((16, 9))
-    for (i, j), ts in terms.items():
-        for a, b, coef in ts:
-            c[4 * a + b, 3 * i + j] += coef
-    return c
-
-
-_QQ_TO_R = _qq_to_r()
-
-
-def quat_to_rotmat(q_xyzw: ArrayLike) -> NDArray[np.float64]:
-    """Body-to-world rotation matrices from unit quaternions.
-
-    Parameters
-    ----------
-    q_xyzw
-        (..., 4) unit quaternions in PyBullet order (x, y, z, w).
-
-    Returns
-    -------
-    ndarray
-        (..., 3, 3) with ``v_world = R @ v_body``.
-    """
-    q = np.asarray(q_xyzw, dtype=np.float64)
-    lead = q.shape[:-1]
-    qq = (q[..., :, None] * q[..., None, :]).reshape(*lead, 16)
-    return (qq @ _QQ_TO_R).reshape(*lead, 3, 3)
-
-
 def yaw_from_quat(q_xyzw: ArrayLike) -> NDArray[np.float64]:
     """Yaw (heading of body +x in the ENU plane, 0 = east, CCW positive), rad, shape (...)."""
     q = np.asarray(q_xyzw, dtype=np.float64)

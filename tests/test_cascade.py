@@ -21,12 +21,12 @@ from autopilot.cascade import (
     crab_compensate,
     quat_xyzw_to_rotmat,
     world_to_body,
-    wrap_to_pi,
 )
 from autopilot.design import GainSet, design_gains, predicted_altitude_step
 from autopilot.mixer import Mixer
 from autopilot.vehicle import VehicleParams, VehicleParamsError
 from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
+from chaoswarm.core.angles import wrap_angle
 
 G = 9.80665
 AUTOPILOT_HZ = 48.0
@@ -205,7 +205,7 @@ def test_quaternion_to_rotation() -> None:
     np.testing.assert_allclose(np.linalg.det(r), 1.0)
     w = np.random.default_rng(1).normal(size=(20, 3))
     np.testing.assert_allclose(world_to_body(r, np.einsum("nij,nj->ni", r, w)), w, atol=1e-12)
-    assert wrap_to_pi(np.array([3 * math.pi / 2]))[0] == pytest.approx(-math.pi / 2)
+    assert wrap_angle(np.array([3 * math.pi / 2]))[0] == pytest.approx(-math.pi / 2)
 
 
 # ================================================================== hover and limits
@@ -337,11 +337,11 @@ def test_crab_geometry_by_hand() -> None:
     track = np.full(2, math.pi / 2)
     v_air, heading = crab_compensate(track, np.array([12.0, math.sqrt(80.0)]), w)
     np.testing.assert_allclose(v_air[0], [8.0, 12.0])
-    assert wrap_to_pi(heading - track)[0] == pytest.approx(-math.atan(8 / 12))
+    assert wrap_angle(heading - track)[0] == pytest.approx(-math.atan(8 / 12))
     assert math.degrees(math.atan(8 / 12)) == pytest.approx(33.69, abs=0.01)
     assert np.hypot(*v_air[0]) == pytest.approx(14.422, abs=1e-3)
     assert np.hypot(*v_air[1]) == pytest.approx(12.0)
-    assert wrap_to_pi(heading - track)[1] == pytest.approx(-math.asin(8 / 12))  # 41.81°
+    assert wrap_angle(heading - track)[1] == pytest.approx(-math.asin(8 / 12))  # 41.81°
 
     # the cascade points the nose along v_air; without compensation along the track
     c = cascade("x500")

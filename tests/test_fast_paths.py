@@ -1,7 +1,7 @@
 """The speed-ups of the autopilot, wind and swarm hot paths compute what their readable
 reference forms compute.
 
-* ``Cascade.step`` (the compiled per-drone kernel) against ``Cascade._reference_step``
+* ``Cascade.step`` (the compiled per-drone kernel) against ``tests/oracles/cascade_reference.reference_step``
   (the equations one per line), on random saturated and unsaturated states, for quads
   with diagonal and full inertia and a hexacopter: equal to round-off (1e-12), the same
   saturation flags; a NaN command reaches the rotors as NaN (never a finite speed);
@@ -24,6 +24,7 @@ import math
 import numpy as np
 import pybullet as p
 import pytest
+from oracles.cascade_reference import reference_step
 
 from autopilot import _kernels
 from autopilot.cascade import (
@@ -134,7 +135,7 @@ def test_fast_cascade_step_equals_the_reference(v_name: str, cfg_name: str) -> N
         scale = (0.02, 0.3, 1.0, 5.0)[trial % 4]
         state, est, cmd, wind = _random_case(rng, int(rng.integers(1, 25)), scale, v)
         fast, fast_state = c.step(state, est, cmd, wind, 1 / HZ)
-        ref, ref_state = c._reference_step(state, est, cmd, wind, 1 / HZ)
+        ref, ref_state = reference_step(c, state, est, cmd, wind, 1 / HZ)
         _assert_same(fast, ref, f"{v_name} trial {trial} out")
         _assert_same(fast_state, ref_state, f"{v_name} trial {trial} state")
         sat = bool((ref.mixer_saturated | ref.tilt_limited | ref.thrust_limited).any())
@@ -159,7 +160,7 @@ def test_fast_cascade_step_equals_the_reference_in_cruise() -> None:
     cmd = CascadeCommand(np.zeros(n), np.full(n, 5.0), np.full(n, 30.0))
     for wind in (rng.normal(0, 0.05, (n, 2)), None):  # heading ≈ track: no yaw saturation
         fast, fast_state = c.step(state, est, cmd, wind, 1 / HZ)
-        ref, ref_state = c._reference_step(state, est, cmd, wind, 1 / HZ)
+        ref, ref_state = reference_step(c, state, est, cmd, wind, 1 / HZ)
         assert not (ref.mixer_saturated | ref.tilt_limited | ref.thrust_limited).any()
         assert isinstance(fast, CascadeOutput)
         _assert_same(fast, ref, "cruise")

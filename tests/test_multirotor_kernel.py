@@ -20,13 +20,13 @@ import pybullet as p
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autopilot.cascade import quat_xyzw_to_rotmat
 from chaoswarm.core.airframes import load_airframe
 from sim3d.multirotor import (
     MultirotorSwarm,
     _aero_kernel,
     _block_kernel,
     _rotation_kernel,
-    quat_to_rotmat,
 )
 from sim3d.world import World
 
@@ -98,11 +98,12 @@ def _exact_verdict(x, rot9, alive, max_pos, max_speed):
 # -- rotation ----------------------------------------------------------------------------
 @settings(max_examples=25, deadline=None)
 @given(seed=SEEDS, n=st.integers(min_value=1, max_value=40))
-def test_rotation_kernel_equals_quat_to_rotmat_and_the_body_rate(seed: int, n: int) -> None:
+def test_rotation_kernel_equals_the_autopilots_rotmat_and_the_body_rate(seed: int, n: int) -> None:
     x = _random_state(np.random.default_rng(seed), n)
     rot9, omega_b = _rotations(x)
     rot = rot9.reshape(n, 3, 3)
-    np.testing.assert_allclose(rot, quat_to_rotmat(x[:, 3:7]), rtol=0, atol=4e-16)
+    # the autopilot's formula (normalised, 1 - 2(y² + z²) form): equal to a few ulp
+    np.testing.assert_allclose(rot, quat_xyzw_to_rotmat(x[:, 3:7]), rtol=0, atol=2e-15)
     omega_ref = np.einsum("nji,nj->ni", rot, x[:, 10:13])
     scale = np.abs(x[:, 10:13]).sum(axis=1, keepdims=True)
     _assert_within(omega_b, omega_ref, 4e-16 * scale)

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autopilot.cascade import quat_xyzw_to_rotmat
 from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
@@ -22,7 +23,6 @@ from sim3d.multirotor import (
     MultirotorSwarm,
     OutReason,
     ground_effect_factor,
-    quat_to_rotmat,
     yaw_from_quat,
 )
 from sim3d.world import World, check_rates
@@ -69,7 +69,7 @@ def test_quaternion_helpers_match_pybullet() -> None:
     eul = rng.uniform(-1.0, 1.0, size=(5, 3))
     q = np.array([p.getQuaternionFromEuler(e.tolist()) for e in eul])
     r_pb = np.array([np.reshape(p.getMatrixFromQuaternion(qi.tolist()), (3, 3)) for qi in q])
-    np.testing.assert_allclose(quat_to_rotmat(q), r_pb, atol=1e-12)
+    np.testing.assert_allclose(quat_xyzw_to_rotmat(q), r_pb, atol=1e-12)
     q_yaw = np.array([p.getQuaternionFromEuler([0.0, 0.0, y]) for y in (0.3, -2.0)])
     np.testing.assert_allclose(yaw_from_quat(q_yaw), [0.3, -2.0], atol=1e-12)
 
@@ -80,7 +80,7 @@ def test_rotation_matrices_are_proper_rotations(q: list[float]) -> None:
     qa = np.asarray(q)
     if np.linalg.norm(qa) < 1e-3:
         return
-    r = quat_to_rotmat(qa / np.linalg.norm(qa))
+    r = quat_xyzw_to_rotmat(qa[None] / np.linalg.norm(qa))[0]
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
 
