@@ -188,6 +188,197 @@ def mix_kernel(
         saturated[n_i] = sat
 
 
+@njit(cache=True, inline="always")
+def _command_stage(
+    d: int,
+    pos: np.ndarray,
+    track: np.ndarray,
+    speed_cmd: np.ndarray,
+    alt_cmd: np.ndarray,
+    wind: np.ndarray,
+    yaw_sp_prev: np.ndarray,
+    consts: np.ndarray,
+    flags: int,
+) -> tuple[float, float, float, float, float, float, float]:
+    """Command → ground velocity v_g*, air velocity v_air* = v_g* − ŵ, yaw setpoint and
+    climb rate: (v_gx, v_gy, v_ax, v_ay, |v_air*|, yaw_sp, v_z*) of drone ``d``."""
+    speed = _clip(speed_cmd[d], 0.0, consts[C_MAX_SPEED])
+    vgx = speed * math.cos(track[d])
+    vgy = speed * math.sin(track[d])
+    if (flags & F_CRAB) != 0:
+        vax = vgx - wind[d, 0]
+        vay = vgy - wind[d, 1]
+    else:
+        vax = vgx
+        vay = vgy
+    air_speed = math.hypot(vax, vay)
+    yaw_sp = yaw_sp_prev[d]
+    if (flags & F_FOLLOW_YAW) != 0 and air_speed >= consts[C_YAW_MIN_SPEED]:
+        yaw_sp = math.atan2(vay, vax)
+    vz = _clip(consts[C_ALT_KP] * (alt_cmd[d] - pos[d, 2]), consts[C_V_DOWN], consts[C_V_UP])
+    return vgx, vgy, vax, vay, air_speed, yaw_sp, vz
+
+
+@njit(cache=True, inline="always")
+def _velocity_stage(
+    d: int,
+    vel: np.ndarray,
+    vel_int: np.ndarray,
+    gains: np.ndarray,
+    consts: np.ndarray,
+    flags: int,
+    v_cmd: tuple[float, float, float, float, float, float, float],
+    scr: np.ndarray,
+    out_vec3: np.ndarray,
+) -> tuple[float, bool, bool]:
+    """Velocity PI + drag feed-forward, then the limits (vertical first, then the tilt and
+    the thrust left over) into ``a_cmd`` (``scr`` row 2); writes the acceleration command
+    and the velocity integrators (``out_vec3`` rows 1, 4); returns (vertical specific
+    thrust, tilt limited, thrust limited)."""
+    vgx, vgy, vax, vay, air_speed, _yaw_sp, vz = v_cmd
+    e_v, cand_v, a_cmd = scr[0], scr[1], scr[2]
+    out_accel, out_vel_int = out_vec3[1], out_vec3[4]
+    dt = consts[C_DT]
+    grav = consts[C_GRAV]
+    fz_hi = consts[C_FZ_HI]
+    e_v[0] = vgx - vel[d, 0]
+    e_v[1] = vgy - vel[d, 1]
+    e_v[2] = vz - vel[d, 2]
+    for i in range(3):
+        b = gains[2, i]
+        cand_v[i] = _clip(vel_int[d, i] + e_v[i] * dt, -b, b)  # anti-windup 1: clamp
+        a_cmd[i] = gains[0, i] * e_v[i] + gains[1, i] * cand_v[i]
+    if (flags & F_DRAG_FF) != 0:
+        a_cmd[0] += consts[C_CXY_M] * air_speed * vax
+        a_cmd[1] += consts[C_CXY_M] * air_speed * vay
+        a_cmd[2] += consts[C_CZ_M] * abs(vz) * vz
+    az_g = a_cmd[2] + grav
+    fz = _clip(az_g, consts[C_FZ_LO], fz_hi)
+    thrust_limited = fz != az_g
+    a_xy_max = min(fz * consts[C_TAN_TILT], math.sqrt(max(fz_hi * fz_hi - fz * fz, 0.0)))
+    a_xy_norm = math.hypot(a_cmd[0], a_cmd[1])
+    tilt_limited = a_xy_norm > a_xy_max
+    if tilt_limited:
+        scale = a_xy_max / max(a_xy_norm, 1e-12)
+        a_cmd[0] *= scale
+        a_cmd[1] *= scale
+    out_accel[d, 0] = a_cmd[0]
+    out_accel[d, 1] = a_cmd[1]
+    out_accel[d, 2] = fz - grav
+    out_vel_int[d, 0] = _freeze(vel_int[d, 0], cand_v[0], e_v[0], tilt_limited)
+    out_vel_int[d, 1] = _freeze(vel_int[d, 1], cand_v[1], e_v[1], tilt_limited)
+    out_vel_int[d, 2] = _freeze(vel_int[d, 2], cand_v[2], e_v[2], thrust_limited)
+    return fz, tilt_limited, thrust_limited
+
+
+@njit(cache=True, inline="always")
+def _attitude_stage(
+    d: int,
+    rot: np.ndarray,
+    a_cmd: np.ndarray,
+    fz: float,
+    yaw_sp: float,
+    consts: np.ndarray,
+    f_des: np.ndarray,
+    f_b: np.ndarray,
+) -> tuple[float, float, float, float]:
+    """Thrust vector f* (world, into ``f_des``) → body frame f_b = Rᵀ f*: the thrust and the
+    body-rate command of the tilt and yaw errors, (thrust, ω*_x, ω*_y, ω*_z)."""
+    mass = consts[C_MASS]
+    f_des[0] = mass * a_cmd[0]
+    f_des[1] = mass * a_cmd[1]
+    f_des[2] = mass * fz
+    for j in range(3):
+        f_b[j] = rot[d, 0, j] * f_des[0] + rot[d, 1, j] * f_des[1] + rot[d, 2, j] * f_des[2]
+    thrust = _clip(f_b[2], consts[C_MIN_THRUST], consts[C_MAX_THRUST])  # f*·b3
+    # tilt error in the body frame: e_z × d, d = Rᵀ b3*, scaled by θ / sin θ
+    s_f = math.hypot(f_b[0], f_b[1])
+    gain = math.atan2(s_f, f_b[2]) / max(s_f, 1e-12 * math.hypot(s_f, f_b[2]))
+    gain *= consts[C_KP_ANGLE]
+    rcx = -f_b[1] * gain
+    rcy = f_b[0] * gain
+    yaw = math.atan2(rot[d, 1, 0], rot[d, 0, 0])
+    e_yaw = (yaw_sp - yaw + math.pi) % (2.0 * math.pi) - math.pi  # wrapped to [-π, π)
+    m_yr = consts[C_MAX_YAW_RATE]
+    rcz = _clip(consts[C_KP_YAW] * e_yaw, -m_yr, m_yr)
+    return thrust, rcx, rcy, rcz
+
+
+@njit(cache=True, inline="always")
+def _rate_stage(
+    d: int,
+    omega: np.ndarray,
+    rate_int: np.ndarray,
+    prev_rates: np.ndarray,
+    gains: np.ndarray,
+    inertia: np.ndarray,
+    dt: float,
+    rate_cmd: tuple[float, float, float, float],
+    scr: np.ndarray,
+    wrench: np.ndarray,
+) -> tuple[float, float, float]:
+    """Rate PID with the inertia, τ = J α + ω × J ω, into ``wrench`` (thrust, τ); the rate
+    error and α in ``scr`` rows 5, 6; returns the rate integrators' candidates."""
+    thrust, rcx, rcy, rcz = rate_cmd
+    e_w, alpha = scr[5], scr[6]
+    e_w[0] = rcx - omega[d, 0]
+    e_w[1] = rcy - omega[d, 1]
+    e_w[2] = rcz - omega[d, 2]
+    cand_r0 = _clip(rate_int[d, 0] + e_w[0] * dt, -gains[6, 0], gains[6, 0])
+    cand_r1 = _clip(rate_int[d, 1] + e_w[1] * dt, -gains[6, 1], gains[6, 1])
+    cand_r2 = _clip(rate_int[d, 2] + e_w[2] * dt, -gains[6, 2], gains[6, 2])
+    alpha[0] = gains[3, 0] * e_w[0] + gains[4, 0] * cand_r0
+    alpha[1] = gains[3, 1] * e_w[1] + gains[4, 1] * cand_r1
+    alpha[2] = gains[3, 2] * e_w[2] + gains[4, 2] * cand_r2
+    for i in range(3):
+        alpha[i] -= gains[5, i] * (omega[d, i] - prev_rates[d, i]) / dt  # D on measurement
+    w0, w1, w2 = omega[d, 0], omega[d, 1], omega[d, 2]
+    jw0 = inertia[0, 0] * w0 + inertia[0, 1] * w1 + inertia[0, 2] * w2
+    jw1 = inertia[1, 0] * w0 + inertia[1, 1] * w1 + inertia[1, 2] * w2
+    jw2 = inertia[2, 0] * w0 + inertia[2, 1] * w1 + inertia[2, 2] * w2
+    wrench[0] = thrust
+    for i in range(3):
+        wrench[1 + i] = (
+            inertia[i, 0] * alpha[0] + inertia[i, 1] * alpha[1] + inertia[i, 2] * alpha[2]
+        )
+    wrench[1] += w1 * jw2 - w2 * jw1
+    wrench[2] += w2 * jw0 - w0 * jw2
+    wrench[3] += w0 * jw1 - w1 * jw0
+    return cand_r0, cand_r1, cand_r2
+
+
+@njit(cache=True, inline="always")
+def _diagnostics(
+    d: int,
+    rot: np.ndarray,
+    t_ach: float,
+    f_des: np.ndarray,
+    v_cmd: tuple[float, float, float, float, float, float, float],
+    rate_cmd: tuple[float, float, float, float],
+    wrench: np.ndarray,
+    out_vec1: np.ndarray,
+    out_vec3: np.ndarray,
+    out_v_air: np.ndarray,
+) -> None:
+    """Thrust, tilt and yaw setpoint (``out_vec1`` rows 0-2); torque, achieved thrust
+    (world) and rate command (``out_vec3`` rows 0, 2, 3); the air velocity command."""
+    _vgx, _vgy, vax, vay, _air, yaw_sp, _vz = v_cmd
+    thrust, rcx, rcy, rcz = rate_cmd
+    out_vec1[0, d] = thrust
+    out_vec3[0, d, 0] = wrench[1]
+    out_vec3[0, d, 1] = wrench[2]
+    out_vec3[0, d, 2] = wrench[3]
+    for i in range(3):
+        out_vec3[2, d, i] = t_ach * rot[d, i, 2]
+    out_vec1[1, d] = math.atan2(math.hypot(f_des[0], f_des[1]), f_des[2])
+    out_vec1[2, d] = yaw_sp
+    out_v_air[d, 0] = vax
+    out_v_air[d, 1] = vay
+    out_vec3[3, d, 0] = rcx
+    out_vec3[3, d, 1] = rcy
+    out_vec3[3, d, 2] = rcz
+
+
 @njit(cache=True)
 def cascade_kernel(
     pos: np.ndarray,
@@ -210,19 +401,10 @@ def cascade_kernel(
     room: np.ndarray,
     flags: int,
     out_rotor: np.ndarray,
-    out_thrust: np.ndarray,
-    out_torque: np.ndarray,
-    out_accel: np.ndarray,
-    out_thrust_world: np.ndarray,
-    out_tilt: np.ndarray,
-    out_yaw_sp: np.ndarray,
+    out_vec1: np.ndarray,
+    out_vec3: np.ndarray,
     out_v_air: np.ndarray,
-    out_rate_cmd: np.ndarray,
-    out_tilt_lim: np.ndarray,
-    out_thrust_lim: np.ndarray,
-    out_mix_sat: np.ndarray,
-    out_vel_int: np.ndarray,
-    out_rate_int: np.ndarray,
+    out_flags: np.ndarray,
 ) -> None:
     """One cascade period for n drones of one airframe, written into the ``out_*`` arrays.
 
@@ -231,118 +413,27 @@ def cascade_kernel(
     ``wind`` (n, 2) m/s (ignored without ``F_CRAB``); integrators (n, 3) and the previous
     yaw setpoint (n,). ``gains`` (7, 3): rows kp_v, ki_v, bound_v, kp_r, ki_r, kd_r,
     bound_r (columns x, y, z / roll, pitch, yaw); ``inertia`` J (3, 3); mixer matrices as
-    in :func:`mix_one`. The equations, line by line, are in tests/oracles/cascade_reference.py.
+    in :func:`mix_one`. Outputs: ``out_rotor`` (n, k) rad/s; ``out_vec1`` (3, n) thrust,
+    commanded tilt, yaw setpoint; ``out_vec3`` (6, n, 3) torque, acceleration command,
+    achieved thrust (world), rate command, velocity and rate integrators; ``out_v_air``
+    (n, 2); ``out_flags`` (3, n) tilt limited, thrust limited, mixer saturated. The
+    equations, line by line, are in tests/oracles/cascade_reference.py.
     """
-    n = pos.shape[0]
     k = inverse.shape[0]
-    dt = consts[C_DT]
-    grav = consts[C_GRAV]
-    mass = consts[C_MASS]
-    crab = (flags & F_CRAB) != 0
-    drag_ff = (flags & F_DRAG_FF) != 0
-    follow = (flags & F_FOLLOW_YAW) != 0
-    fz_hi = consts[C_FZ_HI]
-    two_pi = 2.0 * math.pi
-    e_v = np.empty(3)
-    cand_v = np.empty(3)
-    a_cmd = np.empty(3)
-    f_des = np.empty(3)
-    f_b = np.empty(3)
-    e_w = np.empty(3)
-    alpha = np.empty(3)
+    scr = np.empty((7, 3))  # e_v, cand_v, a_cmd, f_des, f_b, e_w, alpha
+    a_cmd, f_des, f_b, e_w = scr[2], scr[3], scr[4], scr[5]
     wrench = np.empty(4)
     u = np.empty(k)
-    for d in range(n):
-        # --- command -> ground velocity v_g*, air velocity v_air* = v_g* - ŵ, yaw setpoint
-        speed = _clip(speed_cmd[d], 0.0, consts[C_MAX_SPEED])
-        vgx = speed * math.cos(track[d])
-        vgy = speed * math.sin(track[d])
-        if crab:
-            vax = vgx - wind[d, 0]
-            vay = vgy - wind[d, 1]
-        else:
-            vax = vgx
-            vay = vgy
-        air_speed = math.hypot(vax, vay)
-        yaw_sp = yaw_sp_prev[d]
-        if follow and air_speed >= consts[C_YAW_MIN_SPEED]:
-            yaw_sp = math.atan2(vay, vax)
-        vz = _clip(consts[C_ALT_KP] * (alt_cmd[d] - pos[d, 2]), consts[C_V_DOWN], consts[C_V_UP])
-
-        # --- velocity PI + drag feed-forward
-        e_v[0] = vgx - vel[d, 0]
-        e_v[1] = vgy - vel[d, 1]
-        e_v[2] = vz - vel[d, 2]
-        for i in range(3):
-            b = gains[2, i]
-            cand_v[i] = _clip(vel_int[d, i] + e_v[i] * dt, -b, b)  # anti-windup 1: clamp
-            a_cmd[i] = gains[0, i] * e_v[i] + gains[1, i] * cand_v[i]
-        if drag_ff:
-            a_cmd[0] += consts[C_CXY_M] * air_speed * vax
-            a_cmd[1] += consts[C_CXY_M] * air_speed * vay
-            a_cmd[2] += consts[C_CZ_M] * abs(vz) * vz
-
-        # --- limits: vertical first, then the tilt and the thrust left over
-        az_g = a_cmd[2] + grav
-        fz = _clip(az_g, consts[C_FZ_LO], fz_hi)
-        thrust_limited = fz != az_g
-        a_xy_max = min(fz * consts[C_TAN_TILT], math.sqrt(max(fz_hi * fz_hi - fz * fz, 0.0)))
-        a_xy_norm = math.hypot(a_cmd[0], a_cmd[1])
-        tilt_limited = a_xy_norm > a_xy_max
-        if tilt_limited:
-            scale = a_xy_max / max(a_xy_norm, 1e-12)
-            a_cmd[0] *= scale
-            a_cmd[1] *= scale
-        out_accel[d, 0] = a_cmd[0]
-        out_accel[d, 1] = a_cmd[1]
-        out_accel[d, 2] = fz - grav
-        out_vel_int[d, 0] = _freeze(vel_int[d, 0], cand_v[0], e_v[0], tilt_limited)
-        out_vel_int[d, 1] = _freeze(vel_int[d, 1], cand_v[1], e_v[1], tilt_limited)
-        out_vel_int[d, 2] = _freeze(vel_int[d, 2], cand_v[2], e_v[2], thrust_limited)
-
-        # --- thrust vector f* (world) -> body frame f_b = Rᵀ f*: thrust and tilt error
-        f_des[0] = mass * a_cmd[0]
-        f_des[1] = mass * a_cmd[1]
-        f_des[2] = mass * fz
-        for j in range(3):
-            f_b[j] = rot[d, 0, j] * f_des[0] + rot[d, 1, j] * f_des[1] + rot[d, 2, j] * f_des[2]
-        thrust = _clip(f_b[2], consts[C_MIN_THRUST], consts[C_MAX_THRUST])  # f*·b3
-        # tilt error in the body frame: e_z × d, d = Rᵀ b3*, scaled by θ / sin θ
-        s_f = math.hypot(f_b[0], f_b[1])
-        gain = math.atan2(s_f, f_b[2]) / max(s_f, 1e-12 * math.hypot(s_f, f_b[2]))
-        gain *= consts[C_KP_ANGLE]
-        rcx = -f_b[1] * gain
-        rcy = f_b[0] * gain
-        yaw = math.atan2(rot[d, 1, 0], rot[d, 0, 0])
-        e_yaw = (yaw_sp - yaw + math.pi) % two_pi - math.pi  # wrapped to [-π, π)
-        m_yr = consts[C_MAX_YAW_RATE]
-        rcz = _clip(consts[C_KP_YAW] * e_yaw, -m_yr, m_yr)
-
-        # --- rate PID with the inertia: τ = J α + ω × J ω
-        e_w[0] = rcx - omega[d, 0]
-        e_w[1] = rcy - omega[d, 1]
-        e_w[2] = rcz - omega[d, 2]
-        cand_r0 = _clip(rate_int[d, 0] + e_w[0] * dt, -gains[6, 0], gains[6, 0])
-        cand_r1 = _clip(rate_int[d, 1] + e_w[1] * dt, -gains[6, 1], gains[6, 1])
-        cand_r2 = _clip(rate_int[d, 2] + e_w[2] * dt, -gains[6, 2], gains[6, 2])
-        alpha[0] = gains[3, 0] * e_w[0] + gains[4, 0] * cand_r0
-        alpha[1] = gains[3, 1] * e_w[1] + gains[4, 1] * cand_r1
-        alpha[2] = gains[3, 2] * e_w[2] + gains[4, 2] * cand_r2
-        for i in range(3):
-            alpha[i] -= gains[5, i] * (omega[d, i] - prev_rates[d, i]) / dt  # D on measurement
-        w0, w1, w2 = omega[d, 0], omega[d, 1], omega[d, 2]
-        jw0 = inertia[0, 0] * w0 + inertia[0, 1] * w1 + inertia[0, 2] * w2
-        jw1 = inertia[1, 0] * w0 + inertia[1, 1] * w1 + inertia[1, 2] * w2
-        jw2 = inertia[2, 0] * w0 + inertia[2, 1] * w1 + inertia[2, 2] * w2
-        wrench[0] = thrust
-        for i in range(3):
-            wrench[1 + i] = (
-                inertia[i, 0] * alpha[0] + inertia[i, 1] * alpha[1] + inertia[i, 2] * alpha[2]
-            )
-        wrench[1] += w1 * jw2 - w2 * jw1
-        wrench[2] += w2 * jw0 - w0 * jw2
-        wrench[3] += w0 * jw1 - w1 * jw0
-
+    out_rate_int = out_vec3[5]
+    for d in range(pos.shape[0]):
+        v_cmd = _command_stage(d, pos, track, speed_cmd, alt_cmd, wind, yaw_sp_prev, consts, flags)
+        fz, tilt_limited, thrust_limited = _velocity_stage(
+            d, vel, vel_int, gains, consts, flags, v_cmd, scr, out_vec3
+        )
+        rate_cmd = _attitude_stage(d, rot, a_cmd, fz, v_cmd[5], consts, f_des, f_b)
+        cand_r0, cand_r1, cand_r2 = _rate_stage(
+            d, omega, rate_int, prev_rates, gains, inertia, consts[C_DT], rate_cmd, scr, wrench
+        )
         # --- mixer, then the rate integrators frozen where it saturated
         t_ach, a, s, sat = mix_one(
             wrench, inverse, allocation, room, consts[C_MIN_SPEED_SQ], consts[C_MAX_SPEED_SQ], u
@@ -352,21 +443,7 @@ def cascade_kernel(
         out_rate_int[d, 0] = _freeze(rate_int[d, 0], cand_r0, e_w[0], a < 1.0)
         out_rate_int[d, 1] = _freeze(rate_int[d, 1], cand_r1, e_w[1], a < 1.0)
         out_rate_int[d, 2] = _freeze(rate_int[d, 2], cand_r2, e_w[2], s < 1.0)
-
-        # --- diagnostics
-        out_thrust[d] = thrust
-        out_torque[d, 0] = wrench[1]
-        out_torque[d, 1] = wrench[2]
-        out_torque[d, 2] = wrench[3]
-        for i in range(3):
-            out_thrust_world[d, i] = t_ach * rot[d, i, 2]
-        out_tilt[d] = math.atan2(math.hypot(f_des[0], f_des[1]), f_des[2])
-        out_yaw_sp[d] = yaw_sp
-        out_v_air[d, 0] = vax
-        out_v_air[d, 1] = vay
-        out_rate_cmd[d, 0] = rcx
-        out_rate_cmd[d, 1] = rcy
-        out_rate_cmd[d, 2] = rcz
-        out_tilt_lim[d] = tilt_limited
-        out_thrust_lim[d] = thrust_limited
-        out_mix_sat[d] = sat
+        _diagnostics(d, rot, t_ach, f_des, v_cmd, rate_cmd, wrench, out_vec1, out_vec3, out_v_air)
+        out_flags[0, d] = tilt_limited
+        out_flags[1, d] = thrust_limited
+        out_flags[2, d] = sat

@@ -160,6 +160,29 @@ class CascadeConfig:
                 raise ValueError(f"CascadeConfig.{key} = {getattr(self, key)!r} is out of range")
 
 
+def _kernel_inputs(
+    state: CascadeState,
+    est: EstimatedState,
+    cmd: CascadeCommand,
+    wind_est_mps: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], ...]:
+    """The kernel's inputs as C-contiguous float64 arrays: pos, vel, rot, omega, track,
+    speed, altitude, wind ((n, 2) zeros for None), the integrators, the previous rates and
+    the previous yaw setpoint."""
+    f64 = np.float64
+    pos = np.ascontiguousarray(est.pos_m, dtype=f64)
+    if wind_est_mps is None:
+        wind = np.zeros((pos.shape[0], 2))
+    else:
+        wind = np.ascontiguousarray(wind_est_mps, dtype=f64)
+    rest = (
+        est.vel_mps, est.rot, est.rates_body_radps, cmd.track_rad, cmd.ground_speed_mps,
+        cmd.altitude_m, wind, state.vel_integral_m, state.rate_integral_rad,
+        state.prev_rates_radps, state.yaw_sp_rad,
+    )  # fmt: skip
+    return (pos, *(np.ascontiguousarray(a, dtype=f64) for a in rest))
+
+
 @dataclass(frozen=True, slots=True, eq=False)  # holds arrays: == would be ambiguous
 class EstimatedState:
     """The navigation solution the autopilot acts on (n drones)."""
@@ -444,56 +467,18 @@ class Cascade:
         """
         self._check_period(dt_s)
         k = self._k
-        f64 = np.float64
-        pos = np.ascontiguousarray(est.pos_m, dtype=f64)
-        n = pos.shape[0]
-        n_rot = k.inverse.shape[0]
-        if wind_est_mps is None:
-            wind = np.zeros((n, 2))
-        else:
-            wind = np.ascontiguousarray(wind_est_mps, dtype=f64)
+        ins = _kernel_inputs(state, est, cmd, wind_est_mps)
+        n = ins[0].shape[0]
         vec3 = np.empty((6, n, 3))  # one allocation for the six (n, 3) outputs
         vec1 = np.empty((3, n))
         flags = np.empty((3, n), dtype=np.bool_)
-        rotor = np.empty((n, n_rot))
+        rotor = np.empty((n, k.inverse.shape[0]))
         v_air = np.empty((n, 2))
-        omega = np.ascontiguousarray(est.rates_body_radps, dtype=f64)
-        rot = np.ascontiguousarray(est.rot, dtype=f64)
+        gains = k.gains_wind_ff if self._feeds_wind(wind_est_mps) else k.gains
         _kern.cascade_kernel(
-            pos,
-            np.ascontiguousarray(est.vel_mps, dtype=f64),
-            rot,
-            omega,
-            np.ascontiguousarray(cmd.track_rad, dtype=f64),
-            np.ascontiguousarray(cmd.ground_speed_mps, dtype=f64),
-            np.ascontiguousarray(cmd.altitude_m, dtype=f64),
-            wind,
-            np.ascontiguousarray(state.vel_integral_m, dtype=f64),
-            np.ascontiguousarray(state.rate_integral_rad, dtype=f64),
-            np.ascontiguousarray(state.prev_rates_radps, dtype=f64),
-            np.ascontiguousarray(state.yaw_sp_rad, dtype=f64),
-            k.consts,
-            k.gains_wind_ff if self._feeds_wind(wind_est_mps) else k.gains,
-            k.inertia,
-            k.inverse,
-            k.allocation,
-            k.room,
-            k.flags,
-            rotor,
-            vec1[0],
-            vec3[0],
-            vec3[1],
-            vec3[2],
-            vec1[1],
-            vec1[2],
-            v_air,
-            vec3[3],
-            flags[0],
-            flags[1],
-            flags[2],
-            vec3[4],
-            vec3[5],
-        )
+            *ins, k.consts, gains, k.inertia, k.inverse, k.allocation, k.room, k.flags,
+            rotor, vec1, vec3, v_air, flags,
+        )  # fmt: skip
         out = CascadeOutput(
             rotor_speed_radps=rotor,
             thrust_n=vec1[0],
@@ -508,4 +493,4 @@ class Cascade:
             thrust_limited=flags[1],
             mixer_saturated=flags[2],
         )
-        return out, CascadeState(vec3[4], vec3[5], omega.copy(), vec1[2])
+        return out, CascadeState(vec3[4], vec3[5], ins[3].copy(), vec1[2])

@@ -486,6 +486,70 @@ def _bandwidth(a: NDArray, b: NDArray, c: NDArray, ts: float) -> float:
 
 
 # ------------------------------------------------------------------------ public API
+def _velocity_pi(
+    p_vel: _Plant, att: _Ctrl, wc_v: float, integral_ratio: float, g: float, ts: float
+) -> tuple[float, float]:
+    """(kp, ki) of the velocity PI: crossover ``wc_v`` (|L_v(ωc_v)| = 1), PI zero at
+    ``wc_v / integral_ratio``."""
+    zi_v = wc_v / integral_ratio
+    shape = _velocity_loop(p_vel, att, 1.0, zi_v, g)
+    at_wc = _freq(
+        np.asarray(shape.A), np.asarray(shape.B), np.asarray(shape.C), 0.0, np.array([wc_v]), ts
+    )
+    kp = float(1.0 / abs(at_wc[0]))
+    return kp, kp * zi_v
+
+
+def _gain_set(
+    vehicle: VehicleParams,
+    autopilot_hz: float,
+    spec: DesignSpec,
+    axes: tuple[_AxisDesign, _AxisDesign, _AxisDesign],
+    vel: tuple[tuple[float, float], tuple[float, float]],
+    margins: dict[str, LoopMargins],
+) -> GainSet:
+    """The designed gains of the axes (roll/pitch, yaw, altitude) and the velocity PIs
+    (plain, wind feed-forward), with the integrator bounds from the airframe's authority."""
+    rp, yw, al = axes
+    (kp_v, ki_v), (kp_vf, ki_vf) = vel
+    g = vehicle.gravity_mps2
+    mixer = Mixer.from_vehicle(vehicle)
+    tau_max = mixer.max_torque_at_hover_nm(vehicle.weight_n)
+    alpha_max = tau_max / np.diag(vehicle.inertia_kgm2)
+    tilt_acc = g * math.tan(vehicle.max_tilt_rad)
+    return GainSet(
+        autopilot_hz=float(autopilot_hz),
+        angle_rp=PidGains(kp=rp.ka),
+        rate_rp=PidGains(
+            kp=rp.kp,
+            ki=rp.ki,
+            kd=rp.kd,
+            i_limit=spec.rate_i_fraction * float(min(alpha_max[0], alpha_max[1])),
+        ),
+        angle_yaw=PidGains(kp=yw.ka),
+        rate_yaw=PidGains(
+            kp=yw.kp, ki=yw.ki, kd=yw.kd, i_limit=spec.rate_i_fraction * float(alpha_max[2])
+        ),
+        alt=PidGains(kp=al.ka),
+        vz=PidGains(kp=al.kp, ki=al.ki, i_limit=spec.vz_i_fraction * g),
+        vel_xy=PidGains(kp=kp_v, ki=ki_v, i_limit=spec.vel_i_fraction * tilt_acc),
+        vel_xy_wind_ff=PidGains(kp=kp_vf, ki=ki_vf, i_limit=spec.vel_i_fraction * tilt_acc),
+        # plain dicts (not MappingProxyType) so that a GainSet pickles to process pools
+        margins={
+            k: {
+                "gm_db": m.gm_db,
+                "gm_low_db": m.gm_low_db,
+                "pm_deg": m.pm_deg,
+                "crossover_radps": m.crossover_radps,
+            }
+            for k, m in margins.items()
+        },
+        motor_tau_s=vehicle.motor_tau_s,
+        delay_periods=spec.delay_periods,
+        spec=spec,
+    )
+
+
 def design_gains(
     vehicle: VehicleParams, autopilot_hz: float, spec: DesignSpec | None = None
 ) -> GainSet:
@@ -535,17 +599,8 @@ def design_gains(
     bw_att = _bandwidth(*_axis_closed(p_axis, att_ctrl), _pad(p_axis.c_y, 2), ts)
     wc_v = bw_att / spec.outer_ratio
 
-    def velocity_pi(integral_ratio: float) -> tuple[float, float]:
-        zi_v = wc_v / integral_ratio
-        shape = _velocity_loop(p_vel, att_ctrl, 1.0, zi_v, g)
-        at_wc = _freq(
-            np.asarray(shape.A), np.asarray(shape.B), np.asarray(shape.C), 0.0, np.array([wc_v]), ts
-        )
-        kp = float(1.0 / abs(at_wc[0]))  # |L_v(ωc_v)| = 1
-        return kp, kp * zi_v
-
-    kp_v, ki_v = velocity_pi(spec.integral_ratio)
-    kp_vf, ki_vf = velocity_pi(spec.wind_ff_integral_ratio)
+    kp_v, ki_v = _velocity_pi(p_vel, att_ctrl, wc_v, spec.integral_ratio, g, ts)
+    kp_vf, ki_vf = _velocity_pi(p_vel, att_ctrl, wc_v, spec.wind_ff_integral_ratio, g, ts)
 
     # verification of record with python-control
     omega = _omega_grid(ts, min(rp.wc, yw.wc, al.wc, wc_v) / 1000.0)
@@ -562,41 +617,8 @@ def design_gains(
     }
     margins = {name: _verified(name, loop, omega, spec) for name, loop in loops.items()}
 
-    # integrator bounds from the airframe's authority
-    mixer = Mixer.from_vehicle(vehicle)
-    tau_max = mixer.max_torque_at_hover_nm(vehicle.weight_n)
-    alpha_max = tau_max / np.diag(vehicle.inertia_kgm2)
-    tilt_acc = g * math.tan(vehicle.max_tilt_rad)
-    gains = GainSet(
-        autopilot_hz=float(autopilot_hz),
-        angle_rp=PidGains(kp=rp.ka),
-        rate_rp=PidGains(
-            kp=rp.kp,
-            ki=rp.ki,
-            kd=rp.kd,
-            i_limit=spec.rate_i_fraction * float(min(alpha_max[0], alpha_max[1])),
-        ),
-        angle_yaw=PidGains(kp=yw.ka),
-        rate_yaw=PidGains(
-            kp=yw.kp, ki=yw.ki, kd=yw.kd, i_limit=spec.rate_i_fraction * float(alpha_max[2])
-        ),
-        alt=PidGains(kp=al.ka),
-        vz=PidGains(kp=al.kp, ki=al.ki, i_limit=spec.vz_i_fraction * g),
-        vel_xy=PidGains(kp=kp_v, ki=ki_v, i_limit=spec.vel_i_fraction * tilt_acc),
-        vel_xy_wind_ff=PidGains(kp=kp_vf, ki=ki_vf, i_limit=spec.vel_i_fraction * tilt_acc),
-        # plain dicts (not MappingProxyType) so that a GainSet pickles to process pools
-        margins={
-            k: {
-                "gm_db": m.gm_db,
-                "gm_low_db": m.gm_low_db,
-                "pm_deg": m.pm_deg,
-                "crossover_radps": m.crossover_radps,
-            }
-            for k, m in margins.items()
-        },
-        motor_tau_s=tau,
-        delay_periods=spec.delay_periods,
-        spec=spec,
+    gains = _gain_set(
+        vehicle, autopilot_hz, spec, (rp, yw, al), ((kp_v, ki_v), (kp_vf, ki_vf)), margins
     )
     log.debug("designed gains at %.1f Hz: %s", autopilot_hz, gains.to_json())
     return gains

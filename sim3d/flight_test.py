@@ -68,7 +68,7 @@ from chaoswarm.core.rng import Stream, rng_for
 
 from .gnss import GnssReceiver
 from .gnss import preset as gnss_preset
-from .multirotor import MultirotorSwarm
+from .multirotor import MultirotorSwarm, OutReason
 from .vehicle_adapter import vehicle_params
 from .wind import ConstantWind
 from .world import World, check_rates
@@ -345,71 +345,38 @@ def _validate(wind_mps: float, wind_from_deg: float, duration_s: float) -> None:
         raise ScenarioError("--duration-s", duration_s, "a number of seconds >= 1")
 
 
-def flight_test(
-    model: str,
-    *,
-    wind_mps: float = 0.0,
-    wind_from_deg: float = 0.0,
-    duration_s: float = DEFAULT_HOVER_S,
-    physics_hz: int = 240,
-    autopilot_hz: int = 48,
-    seed: int = 0,
-    gnss: str = "perfect",
-    gains: GainSet | None = None,
-    steps: bool = True,
-    out_dir: Path | None = None,
-    overwrite: bool = False,
-) -> FlightTestResult:
-    """Fly the schedule of the module docstring with one drone of ``model`` in PyBullet.
+def _trace(
+    ticks: int,
+    t: NDArray[np.float64],
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    power: NDArray[np.float64],
+    sched: _Schedule,
+) -> FlightTrace:
+    """The first ``ticks`` rows of the log as a :class:`FlightTrace` with the phase times."""
+    phases = ("hover", "alt_small", "alt_big", "vel_small", "vel_zero", "vel_big", "end")
+    return FlightTrace(
+        t[:ticks], pos[:ticks], vel[:ticks], cmd[:ticks, 0], cmd[:ticks, 1], power[:ticks],
+        {name: getattr(sched, name) for name in phases},
+    )  # fmt: skip
 
-    Parameters
-    ----------
-    model
-        Airframe name (``chaoswarm.core.airframes.available_airframes()``).
-    wind_mps, wind_from_deg
-        Constant wind speed (m/s, >= 0) and the compass bearing it blows FROM (degrees).
-    duration_s
-        Length of the measured hover phase, s (>= 1). The step phases have fixed lengths.
-    physics_hz, autopilot_hz
-        Physics and autopilot rates, Hz; the autopilot rate must divide the physics rate.
-    seed
-        Seed of the GNSS noise stream (used only with a noisy ``gnss`` preset).
-    gnss
-        ``"perfect"`` (true state, default), ``"rtk"`` or ``"consumer"``.
-    gains
-        Gains to fly (default: :func:`autopilot.design.design_gains` at ``autopilot_hz``).
-    steps
-        Fly the step phases after the hover (False: settle and hover only; the step
-        metrics are then None).
-    out_dir
-        If given, save ``flight_test_<model>.png``: the responses against the linear model.
-    overwrite
-        Replace an existing PNG (otherwise :class:`chaoswarm.core.files.ResultExistsError`).
 
-    Returns
-    -------
-    FlightTestResult
-        Frozen; ``to_json()`` for the CLI. ``crashed`` is True if the drone left the flight
-        (the remaining metrics are then None).
-
-    Raises
-    ------
-    ScenarioError
-        Unknown model, a negative or non-finite wind, a bad duration, or rates that do
-        not divide.
-    """
-    _validate(wind_mps, wind_from_deg, duration_s)
-    (ap_every,) = check_rates(physics_hz, autopilot_hz)
-    af = load_airframe(model)
-    vehicle = vehicle_params(af)
-    gains = gains if gains is not None else designed_gains(model, autopilot_hz)
-    cascade = Cascade.build(vehicle, gains)
-    sched = _schedule(float(duration_s), af.max_speed_mps)
-    wind = ConstantWind(float(wind_mps), math.radians(float(wind_from_deg)))
-    receiver = GnssReceiver(gnss_preset(GnssPreset(gnss)), 1, rng_for(seed, Stream.GNSS))
+def _fly(
+    af: Any,
+    cascade: Cascade,
+    sched: _Schedule,
+    wind: ConstantWind,
+    receiver: GnssReceiver,
+    physics_hz: int,
+    autopilot_hz: int,
+    end_s: float,
+) -> tuple[FlightTrace, OutReason | None, float | None]:
+    """Fly ``sched`` until ``end_s`` (or a crash): the trace, why the drone is out (None:
+    it flew to the end) and the final wind-estimate error, m/s (None after a crash)."""
+    vehicle = cascade.vehicle
+    ap_every = physics_hz // autopilot_hz
     dt_ap = 1.0 / autopilot_hz
-
-    end_s = sched.end if steps else sched.alt_small
     n_ticks = round(end_s * autopilot_hz)
     log_t = np.zeros(n_ticks)
     log_pos = np.zeros((n_ticks, 3))
@@ -466,37 +433,79 @@ def flight_test(
             log_pow[ticks] = swarm.power_w[0]
             ticks += 1
             swarm.step(out.rotor_speed_radps, wind.velocity(t, pos), ap_every)
-        crashed = not bool(swarm.alive[0])
         reason = swarm.out_reason[0]
         wind_err = float(np.linalg.norm(estimator.estimate_mps[0] - wind.mean_mps[:2]))
 
-    trace = FlightTrace(
-        log_t[:ticks],
-        log_pos[:ticks],
-        log_vel[:ticks],
-        log_cmd[:ticks, 0],
-        log_cmd[:ticks, 1],
-        log_pow[:ticks],
-        {
-            "hover": sched.hover,
-            "alt_small": sched.alt_small,
-            "alt_big": sched.alt_big,
-            "vel_small": sched.vel_small,
-            "vel_zero": sched.vel_zero,
-            "vel_big": sched.vel_big,
-            "end": sched.end,
-        },
-    )
+    trace = _trace(ticks, log_t, log_pos, log_vel, log_cmd, log_pow, sched)
+    return trace, reason, None if reason is not None else wind_err
+
+
+def flight_test(
+    model: str,
+    *,
+    wind_mps: float = 0.0,
+    wind_from_deg: float = 0.0,
+    duration_s: float = DEFAULT_HOVER_S,
+    physics_hz: int = 240,
+    autopilot_hz: int = 48,
+    seed: int = 0,
+    gnss: str = "perfect",
+    gains: GainSet | None = None,
+    steps: bool = True,
+    out_dir: Path | None = None,
+    overwrite: bool = False,
+) -> FlightTestResult:
+    """Fly the schedule of the module docstring with one drone of ``model`` in PyBullet.
+
+    Parameters
+    ----------
+    model
+        Airframe name (``chaoswarm.core.airframes.available_airframes()``).
+    wind_mps, wind_from_deg
+        Constant wind speed (m/s, >= 0) and the compass bearing it blows FROM (degrees).
+    duration_s
+        Length of the measured hover phase, s (>= 1). The step phases have fixed lengths.
+    physics_hz, autopilot_hz
+        Physics and autopilot rates, Hz; the autopilot rate must divide the physics rate.
+    seed, gnss
+        GNSS noise stream seed; preset ``"perfect"`` (true state), ``"rtk"``, ``"consumer"``.
+    gains
+        Gains to fly (default: :func:`autopilot.design.design_gains` at ``autopilot_hz``).
+    steps
+        Fly the step phases after the hover (False: hover only, step metrics None).
+    out_dir, overwrite
+        Save ``flight_test_<model>.png`` there (vs the linear model); replace an old one?
+
+    Returns
+    -------
+    FlightTestResult
+        ``crashed``: the drone left the flight (the other metrics are then None).
+
+    Raises
+    ------
+    ScenarioError
+        Unknown model, a bad wind or duration, or rates that do not divide.
+    """
+    _validate(wind_mps, wind_from_deg, duration_s)
+    check_rates(physics_hz, autopilot_hz)
+    af = load_airframe(model)
+    gains = gains if gains is not None else designed_gains(model, autopilot_hz)
+    cascade = Cascade.build(vehicle_params(af), gains)
+    sched = _schedule(float(duration_s), af.max_speed_mps)
+    wind = ConstantWind(float(wind_mps), math.radians(float(wind_from_deg)))
+    rx = GnssReceiver(gnss_preset(GnssPreset(gnss)), 1, rng_for(seed, Stream.GNSS))
+    end_s = sched.end if steps else sched.alt_small
+    trace, why, w_err = _fly(af, cascade, sched, wind, rx, physics_hz, autopilot_hz, end_s)
     result = _evaluate(
         trace=trace,
         sched=sched,
         af_model=model,
-        vehicle=vehicle,
+        vehicle=cascade.vehicle,
         gains=gains,
         hover_power_model_w=af.hover_shaft_power_w / af.powertrain_efficiency,
-        crashed=crashed,
-        crash_reason=None if reason is None else str(reason.value),
-        wind_err=None if crashed else wind_err,
+        crashed=why is not None,
+        crash_reason=None if why is None else str(why.value),
+        wind_err=w_err,
         meta={
             "wind_mps": float(wind_mps),
             "wind_from_deg": float(wind_from_deg),
