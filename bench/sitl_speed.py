@@ -3,7 +3,7 @@
 Usage::
 
     python bench/sitl_speed.py                      # scenarios/sitl_paper.toml, seed 0
-    python bench/sitl_speed.py --seed 3 --profile   # plus the plant's hottest functions
+    python bench/sitl_speed.py --seed 3 --profile   # plus the mission's hottest functions
 
 One 60 s mission of ``scenarios/sitl_paper.toml`` (3 Matrice-class drones, 8 m/s wind,
 consumer GNSS, 0.1 s / 5 % loss link) on the physics plant, then the same scenario and
@@ -18,7 +18,7 @@ seed on the grid plant. Prints JSON:
 * ``grid_wall_s``: the same mission on the grid plant (the algorithm's own cost);
 * ``plant_wall_s`` = 60 s / rtf, and ``load_avg`` (the machine is shared: quote it).
 
-With ``--profile`` the plant's step is run under cProfile and the top functions by own
+With ``--profile`` the physics missions run under cProfile and the top functions by own
 time are listed (profiling slows everything down; the rtf printed then is not the figure).
 """
 
@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "sitl_paper.toml"))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--profile", action="store_true", help="cProfile the plant's step")
+    ap.add_argument("--profile", action="store_true", help="cProfile the physics missions")
     ap.add_argument(
         "--repeat", type=int, default=3, help="missions per plant; the best and median are given"
     )
@@ -58,25 +58,16 @@ def main(argv: list[str] | None = None) -> int:
     run_mission(warm, seed=args.seed)
 
     prof = cProfile.Profile() if args.profile else None
-    if prof is not None:
-        import sim3d.plant as sp
-
-        step = sp.PhysicsPlant.step
-
-        def profiled(self, commands, dt_s):  # type: ignore[no-untyped-def]
-            prof.enable()
-            try:
-                return step(self, commands, dt_s)
-            finally:
-                prof.disable()
-
-        sp.PhysicsPlant.step = profiled  # type: ignore[method-assign]
 
     load0 = os.getloadavg()
     walls, rtfs, grid_walls = [], [], []
     for _ in range(max(1, args.repeat)):  # a shared machine: repeat, keep the best and median
         t0 = time.perf_counter()
+        if prof is not None:  # the whole physics mission (plant, engine, analyser) profiled
+            prof.enable()
         phys = run_mission(scenario, seed=args.seed, plant="physics")
+        if prof is not None:
+            prof.disable()
         walls.append(time.perf_counter() - t0)
         rtfs.append(float(phys.extra["rtf"]))
         t0 = time.perf_counter()

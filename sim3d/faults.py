@@ -17,7 +17,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from chaoswarm.core.config import FaultConfig, FaultKind
+from chaoswarm.core.config import DroneLoss, FaultConfig, GnssDropout, LinkBlackout
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
 from chaoswarm.core.plant import Event
 
@@ -61,21 +61,18 @@ class FaultSchedule:
         #: timed events of the faults, by time (moved to the log when their time comes)
         self.pending: list[Event] = []
         for i, f in enumerate(faults):
-            if f.drone is not None and f.drone >= n:
+            if not isinstance(f, LinkBlackout) and f.drone >= n:
                 raise ScenarioError(f"faults[{i}].drone", f.drone, f"a drone index in 0..{n - 1}")
-            if f.kind is FaultKind.DRONE_LOSS:
-                step = step_at(float(f.at_s), physics_hz)  # type: ignore[arg-type]
-                self.steps.setdefault(step, []).append(int(f.drone))  # type: ignore[arg-type]
-            elif f.kind is FaultKind.GNSS_DROPOUT:
-                receiver.set_dropout(int(f.drone), float(f.from_s), float(f.to_s))  # type: ignore[arg-type]
-                self.pending.append(
-                    Event(float(f.from_s), "gnss_dropout", int(f.drone), {"to_s": float(f.to_s)})  # type: ignore[arg-type]
-                )
+            if isinstance(f, DroneLoss):
+                self.steps.setdefault(step_at(f.at_s, physics_hz), []).append(int(f.drone))
+            elif isinstance(f, GnssDropout):
+                receiver.set_dropout(int(f.drone), float(f.from_s), float(f.to_s))
+                detail = {"to_s": float(f.to_s)}
+                self.pending.append(Event(float(f.from_s), "gnss_dropout", int(f.drone), detail))
             else:
-                telemetry.add_blackout(float(f.from_s), float(f.to_s))  # type: ignore[arg-type]
-                self.pending.append(
-                    Event(float(f.from_s), "link_blackout", None, {"to_s": float(f.to_s)})  # type: ignore[arg-type]
-                )
+                telemetry.add_blackout(float(f.from_s), float(f.to_s))
+                detail = {"to_s": float(f.to_s)}
+                self.pending.append(Event(float(f.from_s), "link_blackout", None, detail))
         self.pending.sort(key=lambda e: e.t_s)
 
     def next_k(self, k: int) -> int:

@@ -8,11 +8,9 @@ delays from seconds once, at a given step period. An item pushed at step k is du
 rounded up so an item is never delivered earlier than its latency. With probability
 ``loss`` it is dropped instead, and everything pushed during a blackout window is lost.
 
-Ordering: by default the line is FIFO (:attr:`Ordering.FIFO`): an item is never
-delivered before one pushed earlier, so a jittered item waits for its predecessor
-(head-of-line blocking, as on a serial radio link or MAVLink over a single stream).
-:attr:`Ordering.REORDER` lets jitter reorder items, as on UDP. Either way, items due
-at the same step come out in push order.
+Ordering: the line is FIFO: an item is never delivered before one pushed earlier, so a
+jittered item waits for its predecessor (head-of-line blocking, as on a serial radio link
+or MAVLink over a single stream). Items due at the same step come out in push order.
 """
 
 from __future__ import annotations
@@ -21,14 +19,13 @@ import heapq
 import itertools
 import math
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import Generic, TypeVar
 
 import numpy as np
 
 from chaoswarm.core.errors import ScenarioError
 
-__all__ = ["DelayLine", "Link", "Ordering"]
+__all__ = ["DelayLine", "Link"]
 
 T = TypeVar("T")
 
@@ -63,13 +60,6 @@ class Link:
         return {"latency_s": self.latency_s, "jitter_s": self.jitter_s, "loss": self.loss}
 
 
-class Ordering(StrEnum):
-    """Whether jitter may reorder deliveries."""
-
-    FIFO = "fifo"
-    REORDER = "reorder"
-
-
 def _steps(delay_s: float, step_s: float) -> int:
     # Round up, but let k·step_s that is exact up to round-off stay k (0.1 s at 240 Hz = 24).
     return max(0, math.ceil(delay_s / step_s - 1e-9))
@@ -87,8 +77,6 @@ class DelayLine(Generic[T]):
     rng
         Generator of the LINK stream. Each push draws exactly two numbers (loss and
         jitter), whether or not the item is lost, so deliveries are reproducible.
-    ordering
-        :class:`Ordering`; FIFO by default.
 
     Examples
     --------
@@ -104,13 +92,11 @@ class DelayLine(Generic[T]):
         link: Link,
         step_s: float,
         rng: np.random.Generator,
-        ordering: Ordering = Ordering.FIFO,
     ) -> None:
         if not (math.isfinite(step_s) and step_s > 0.0):
             raise ValueError(f"step_s must be > 0, got {step_s}")
         self.link = link
         self.step_s = float(step_s)
-        self.ordering = Ordering(ordering)
         self._rng = rng
         self._heap: list[tuple[int, int, T]] = []  # (due step, push sequence, item)
         self._seq = itertools.count()
@@ -138,9 +124,8 @@ class DelayLine(Generic[T]):
             self.n_lost += 1
             return False
         due = k + _steps(self.link.latency_s + u_jitter * self.link.jitter_s, self.step_s)
-        if self.ordering is Ordering.FIFO:
-            due = max(due, self._last_due)
-            self._last_due = due
+        due = max(due, self._last_due)  # FIFO: never before an earlier item
+        self._last_due = due
         heapq.heappush(self._heap, (due, next(self._seq), item))
         return True
 

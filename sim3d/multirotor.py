@@ -44,13 +44,12 @@ from enum import IntEnum, StrEnum
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pybullet as p
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from chaoswarm.core.errors import ScenarioError
 
-from .world import World
+from .world import World, p
 
 if TYPE_CHECKING:
     from chaoswarm.core.airframes import Airframe

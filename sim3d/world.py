@@ -15,14 +15,40 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
+import sys
 from collections.abc import Sequence
-from types import TracebackType
+from types import ModuleType, TracebackType
 
 import numpy as np
-import pybullet as p
 
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
+
+
+def _import_pybullet() -> ModuleType:
+    """``import pybullet`` without its "pybullet build time: ..." banner.
+
+    The C module prints the banner on file descriptor 2 when it loads, which made every
+    physics error two lines; fd 2 is pointed at /dev/null for the import and restored in
+    ``finally`` (an import error is then reported on the real stderr).
+    """
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, 2)
+            import pybullet
+        finally:
+            os.dup2(saved, 2)
+            os.close(devnull)
+    finally:
+        os.close(saved)
+    return pybullet
+
+
+p = _import_pybullet()
 
 __all__ = ["DEFAULT_PHYSICS_HZ", "G_MPS2", "World", "check_rates"]
 

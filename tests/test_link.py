@@ -13,13 +13,13 @@ from hypothesis import strategies as st
 import sim3d.link as link_mod
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import Stream, rng_for
-from sim3d.link import DelayLine, Link, Ordering
+from sim3d.link import DelayLine, Link
 
 STEP_S = 1.0 / 240.0
 
 
-def _line(link: Link, seed: int = 0, ordering: Ordering = Ordering.FIFO) -> DelayLine[int]:
-    return DelayLine(link, STEP_S, rng_for(seed, Stream.LINK), ordering)
+def _line(link: Link, seed: int = 0) -> DelayLine[int]:
+    return DelayLine(link, STEP_S, rng_for(seed, Stream.LINK))
 
 
 def _deliveries(line: DelayLine[int], n_items: int, n_steps: int) -> dict[int, int]:
@@ -63,18 +63,6 @@ def test_loss_fraction() -> None:
     assert line.n_pushed == 20000 and line.n_lost == 20000 - len(got)
     assert _deliveries(_line(Link(loss=1.0)), 100, 200) == {}
     assert len(_deliveries(_line(Link(loss=0.0)), 100, 200)) == 100
-
-
-def test_jitter_bounds_and_spread_reorder() -> None:
-    link = Link(latency_s=0.05, jitter_s=0.1)
-    got = _deliveries(_line(link, ordering=Ordering.REORDER), n_items=5000, n_steps=5200)
-    delays = np.array([got[i] - i for i in range(5000)])
-    lo, hi = math.ceil(0.05 / STEP_S - 1e-9), math.ceil(0.15 / STEP_S - 1e-9)  # 12, 36
-    # Delay in (12, 36] steps, rounded up: 13..36 equally likely (uniform jitter).
-    assert delays.min() == lo + 1 and delays.max() == hi
-    assert delays.mean() == pytest.approx((lo + 1 + hi) / 2, abs=0.5)
-    order = sorted(got, key=lambda i: (got[i], i))
-    assert order != list(range(5000))  # jitter reorders
 
 
 def test_fifo_never_reorders_and_stays_within_bounds() -> None:

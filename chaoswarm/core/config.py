@@ -10,7 +10,7 @@ dataclasses. They live in ``core`` because both the scenario schema and the phys
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 from chaoswarm.core.errors import ScenarioError
@@ -156,29 +156,62 @@ class AutopilotConfig:
     neighbour_guard: bool = True
 
 
+def _check_window(from_s: float, to_s: float) -> None:
+    _nonneg("from_s", from_s)
+    _nonneg("to_s", to_s)
+    if to_s <= from_s:
+        raise ScenarioError("to_s", to_s, f"a time > from_s = {from_s:g}")
+
+
+def _check_drone(drone: int) -> None:
+    if drone < 0:
+        raise ScenarioError("drone", drone, "a drone index >= 0")
+
+
 @dataclass(frozen=True, slots=True)
-class FaultConfig:
-    kind: FaultKind
-    drone: int | None = None
-    at_s: float | None = None
-    from_s: float | None = None
-    to_s: float | None = None
+class DroneLoss:
+    """``kind = "drone_loss"``: drone ``drone`` is switched off at ``at_s``."""
+
+    drone: int
+    at_s: float
+    kind: FaultKind = field(default=FaultKind.DRONE_LOSS, init=False)
 
     def __post_init__(self) -> None:
-        need = {
-            FaultKind.DRONE_LOSS: ("drone", "at_s"),
-            FaultKind.GNSS_DROPOUT: ("drone", "from_s", "to_s"),
-            FaultKind.LINK_BLACKOUT: ("from_s", "to_s"),
-        }[self.kind]
-        for k in ("drone", "at_s", "from_s", "to_s"):
-            v = getattr(self, k)
-            if k in need and v is None:
-                raise ScenarioError(k, None, f"a value (required for kind = {self.kind.value!r})")
-            if k not in need and v is not None:
-                raise ScenarioError(k, v, f"nothing (not used by kind = {self.kind.value!r})")
-            if k != "drone" and v is not None:
-                _nonneg(k, v)
-        if self.drone is not None and self.drone < 0:
-            raise ScenarioError("drone", self.drone, "a drone index >= 0")
-        if self.from_s is not None and self.to_s is not None and self.to_s <= self.from_s:
-            raise ScenarioError("to_s", self.to_s, f"a time > from_s = {self.from_s:g}")
+        _check_drone(self.drone)
+        _nonneg("at_s", self.at_s)
+
+
+@dataclass(frozen=True, slots=True)
+class GnssDropout:
+    """``kind = "gnss_dropout"``: drone ``drone``'s receiver gives no fix in [from_s, to_s)."""
+
+    drone: int
+    from_s: float
+    to_s: float
+    kind: FaultKind = field(default=FaultKind.GNSS_DROPOUT, init=False)
+
+    def __post_init__(self) -> None:
+        _check_drone(self.drone)
+        _check_window(self.from_s, self.to_s)
+
+
+@dataclass(frozen=True, slots=True)
+class LinkBlackout:
+    """``kind = "link_blackout"``: every packet sent in [from_s, to_s) is lost."""
+
+    from_s: float
+    to_s: float
+    kind: FaultKind = field(default=FaultKind.LINK_BLACKOUT, init=False)
+
+    def __post_init__(self) -> None:
+        _check_window(self.from_s, self.to_s)
+
+
+#: One ``[[faults]]`` table: one type per kind.
+FaultConfig = DroneLoss | GnssDropout | LinkBlackout
+#: The type each ``kind`` builds.
+FAULT_TYPES: dict[FaultKind, type[DroneLoss] | type[GnssDropout] | type[LinkBlackout]] = {
+    FaultKind.DRONE_LOSS: DroneLoss,
+    FaultKind.GNSS_DROPOUT: GnssDropout,
+    FaultKind.LINK_BLACKOUT: LinkBlackout,
+}

@@ -23,7 +23,6 @@ class Stream(IntEnum):
     GA = 6
     START = 7
     BASELINE = 8
-    FAULTS = 9
 
 
 def rng_for(seed: int, stream: Stream, *index: int) -> np.random.Generator:

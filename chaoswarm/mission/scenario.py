@@ -23,11 +23,15 @@ from typing import Any
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, Params
 from chaoswarm.core.config import (
+    FAULT_TYPES,
     AutopilotConfig,
+    DroneLoss,
     FaultConfig,
     FaultKind,
     GnssConfig,
+    GnssDropout,
     GnssPreset,
+    LinkBlackout,
     LinkConfig,
     PhysicsConfig,
     WindConfig,
@@ -308,6 +312,34 @@ def build_dataclass(cls: type, table: dict[str, Any], prefix: str) -> Any:
         raise
 
 
+_FAULT_KEYS = ("drone", "at_s", "from_s", "to_s")
+
+
+def _fault(table: Any, prefix: str) -> FaultConfig:
+    """One ``[[faults]]`` table: its ``kind`` picks the type (:data:`FAULT_TYPES`); a key
+    that kind does not use, or one it needs and lacks, is a one-line error."""
+    if not isinstance(table, dict):
+        raise ScenarioError(prefix, table, "a [[faults]] table")
+    allowed = ", ".join(sorted((*_FAULT_KEYS, "kind")))
+    for k in table:
+        if k != "kind" and k not in _FAULT_KEYS:
+            raise ScenarioError(f"{prefix}.{k}", table[k], f"a known key (one of {allowed})")
+    if "kind" not in table:
+        raise ScenarioError(f"{prefix}.kind", None, "a value (required)")
+    kind = _coerce(FaultKind, table["kind"], f"{prefix}.kind")
+    cls = FAULT_TYPES[kind]
+    need = {f.name for f in fields(cls) if f.init}
+    for k in _FAULT_KEYS:
+        if k in need and k not in table:
+            raise ScenarioError(
+                f"{prefix}.{k}", None, f"a value (required for kind = {kind.value!r})"
+            )
+        if k not in need and k in table:
+            v = _coerce(int if k == "drone" else float, table[k], f"{prefix}.{k}")
+            raise ScenarioError(f"{prefix}.{k}", v, f"nothing (not used by kind = {kind.value!r})")
+    return build_dataclass(cls, {k: v for k, v in table.items() if k != "kind"}, prefix)
+
+
 # --- loading ------------------------------------------------------------------------------------
 
 _TOP = {
@@ -446,10 +478,10 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
     faults_raw = raw.get("faults", [])
     if not isinstance(faults_raw, list):
         raise ScenarioError("faults", faults_raw, "an array of [[faults]] tables")
-    faults = tuple(_coerce(FaultConfig, f, f"faults[{i}]") for i, f in enumerate(faults_raw))
+    faults = tuple(_fault(f, f"faults[{i}]") for i, f in enumerate(faults_raw))
     n = sum(g.count for g in fleet)
     for i, f in enumerate(faults):
-        if f.drone is not None and f.drone >= n:
+        if not isinstance(f, LinkBlackout) and f.drone >= n:
             raise ScenarioError(f"faults[{i}].drone", f.drone, f"a drone index in 0..{n - 1}")
     return Scenario(
         name=name,
@@ -475,11 +507,14 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
 __all__ = [
     "AutopilotConfig",
     "ControllerConfig",
+    "DroneLoss",
     "FaultConfig",
     "FaultKind",
     "FleetConfig",
     "GnssConfig",
+    "GnssDropout",
     "GnssPreset",
+    "LinkBlackout",
     "LinkConfig",
     "MissionConfig",
     "Mode",
