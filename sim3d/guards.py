@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import shapely
@@ -63,6 +63,8 @@ _SCALAR_PAIRS_MAX = 64
 #: ``shapely.contains_xy`` minus its Python wrapper (argument juggling and a ``prepare``
 #: call per call, ~3 µs of the ~4 µs at three drones); the wrapper's body is this ufunc.
 _contains_xy = getattr(getattr(shapely, "lib", None), "contains_xy", shapely.contains_xy)
+#: a float or an array of them (:func:`_stop_bound_m` serves both scans)
+_F = TypeVar("_F", float, NDArray[np.float64])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -256,9 +258,7 @@ def _heading_velocity(
     return v
 
 
-def _stop_bound_m(
-    fast_mps: NDArray[np.float64], brake_mps2: NDArray[np.float64], reaction_s: float
-) -> NDArray[np.float64]:
+def _stop_bound_m(fast_mps: _F, brake_mps2: _F, reaction_s: float) -> _F:
     """(n,) a conservative stopping distance f t_r + f² / (2 a) from speed ``fast_mps``, m.
 
     The skip test of the guard and the fence: a hazard whose gap (distance left to its
@@ -749,24 +749,30 @@ class ObstacleGuard:
             near = gap <= _stop_bound_m(fast, self.brake_mps2, GUARD_REACTION_S)[:, None]
             ii, jj = np.nonzero(near)
             pick = (rx[ii, jj], ry[ii, jj], dist[ii, jj], gap[ii, jj])
-            return (ii.tolist(), *(c.tolist() for c in pick))  # type: ignore[return-value]
+            return ii.tolist(), *(c.tolist() for c in pick)
         # A few pairs: the same operations in the same order, on Python floats.
         cx, cy, guard_r = self._rows
-        out: tuple[list[int], list[float], list[float], list[float], list[float]]
-        out = ([], [], [], [], [])
+        drone: list[int] = []
+        rxs: list[float] = []
+        rys: list[float] = []
+        dists: list[float] = []
+        gaps: list[float] = []
         for i, (p, v, s, r_i, a_i) in enumerate(
             zip(pos.tolist(), vel_now.tolist(), speed.tolist(), guard_r, self._a_l, strict=True)
         ):
             f = max(abs(s), math.sqrt(v[0] * v[0] + v[1] * v[1]))
-            bound = _stop_bound_m(f, a_i, GUARD_REACTION_S)  # type: ignore[arg-type]
+            bound = _stop_bound_m(f, a_i, GUARD_REACTION_S)
             for x0, y0, r in zip(cx, cy, r_i, strict=True):
                 rx = p[0] - x0
                 ry = p[1] - y0
                 d = math.sqrt(rx * rx + ry * ry)
                 if d - r <= bound:
-                    for col, val in zip(out, (i, rx, ry, d, d - r), strict=True):
-                        col.append(val)  # type: ignore[arg-type]
-        return out
+                    drone.append(i)
+                    rxs.append(rx)
+                    rys.append(ry)
+                    dists.append(d)
+                    gaps.append(d - r)
+        return drone, rxs, rys, dists, gaps
 
     def dense(
         self,
@@ -1065,7 +1071,7 @@ class NeighbourGuard:
                 ry = q[j][1] + wy * age - py
                 d = math.hypot(rx, ry)
                 gap = d - self._r[i][j]
-                if gap > _stop_bound_m(f + math.hypot(wx, wy), a_i, GUARD_REACTION_S):  # type: ignore[arg-type, operator]
+                if gap > _stop_bound_m(f + math.hypot(wx, wy), a_i, GUARD_REACTION_S):
                     continue
                 inv = 1.0 / max(d, 1e-9)
                 ex, ey = rx * inv, ry * inv
