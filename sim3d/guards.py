@@ -11,11 +11,11 @@ keeping the tangential part (the slide along the hazard):
 
 Each is *armed* once per mission tick only when some drone can reach its hazard during
 the tick (a provable bound), and then applied at every autopilot step. The obstacle guard
-and the geofence scan the few (drone, hazard) pairs a stopping-distance bound keeps
-(:func:`_stop_bound_m`) in plain Python floats, bit-identical to the dense numpy form,
-which stays as their fallback (a corner, a drone outside Ω, many pairs): at three drones
-the scalar scan is ~3x cheaper than the dense one, measured at ~0.5 s of a ~2.5 s
-``bench/sitl_speed.py`` mission.
+scans the few (drone, disc) pairs a stopping-distance bound keeps (:func:`_stop_bound_m`)
+in plain Python floats, bit-identical to the dense numpy form, which stays as its
+fallback (two discs at once, many pairs): measured on
+``bench/sitl_speed.py``, the scalar scan buys ~11 % of the whole mission for the obstacle
+guard (kept) and ~3 % for the geofence, which runs its one vectorised form.
 """
 
 from __future__ import annotations
@@ -52,12 +52,12 @@ GEOFENCE_RETURN_MAX_MPS = 2.0  #: ... at most this fast
 NEIGHBOUR_MARGIN_M = 3.0  #: neighbour guard: air kept between two airframes (+ 3√2 σ_nav)
 NEIGHBOUR_ARM_SLACK_M = 5.0  #: neighbour guard arming: slack for telemetry age (+ 6√2 σ_nav)
 NEIGHBOUR_STALE_S = 1.0  #: neighbour guard: arm every tick while a relayed report is older
-#: Slack of the guard's and the fence's skip test (:func:`_stop_bound_m`): relative, and m.
+#: Slack of the guards' skip test (:func:`_stop_bound_m`): relative, and m.
 #: A (drone, hazard) pair farther than its stopping distance grown by this much provably
 #: gets an exactly zero correction from the full computation (see :func:`_stop_bound_m`).
 _SKIP_REL = 1e-9
 _SKIP_ABS_M = 1e-6
-#: Up to this many (drone, hazard) pairs the guard and the fence scan them in plain Python
+#: Up to this many (drone, disc) pairs the obstacle guard scans them in plain Python
 #: (~0.3 µs a pair); beyond, numpy's fixed ~15 µs of calls is the cheaper scan.
 _SCALAR_PAIRS_MAX = 64
 #: ``shapely.contains_xy`` minus its Python wrapper (argument juggling and a ``prepare``
@@ -84,16 +84,11 @@ class BoundarySegments:
     polygon: Any  #: the shapely polygon (prepared), for :meth:`contains`
     #: contiguous (ax, ay, dx, dy, 1/len²), each (s,): the hot loop's operands
     _cols: tuple[NDArray[np.float64], ...] = field(init=False, repr=False, compare=False)
-    #: the same per segment, as Python floats, for the scalar scan of a few drones
-    _rows: tuple[tuple[float, float, float, float, float], ...] = field(
-        init=False, repr=False, compare=False
-    )
 
     def __post_init__(self) -> None:
         a, d = self.start_m, self.delta_m
         cols = (a[:, 0], a[:, 1], d[:, 0], d[:, 1], 1.0 / self.len2_m2)
         object.__setattr__(self, "_cols", tuple(np.ascontiguousarray(c) for c in cols))
-        object.__setattr__(self, "_rows", tuple(map(tuple, np.column_stack(cols).tolist())))
 
     @classmethod
     def from_polygon(cls, polygon: Any) -> BoundarySegments:
@@ -261,7 +256,7 @@ def _heading_velocity(
 def _stop_bound_m(fast_mps: _F, brake_mps2: _F, reaction_s: float) -> _F:
     """(n,) a conservative stopping distance f t_r + f² / (2 a) from speed ``fast_mps``, m.
 
-    The skip test of the guard and the fence: a hazard whose gap (distance left to its
+    The skip test of the obstacle and neighbour guards: a hazard whose gap (distance left to its
     margin) exceeds this bound, with ``fast_mps`` ≥ both |commanded| and |current| speed,
     gets no correction. Why exactly none: the allowed approach speed
     :func:`braking_speed_mps` is the inverse of f ↦ f t_r + f² / (2 a), so at a gap
@@ -271,7 +266,7 @@ def _stop_bound_m(fast_mps: _F, brake_mps2: _F, reaction_s: float) -> _F:
     floating point too: it puts v_allow above f by ≳ 1e-9 f, orders of magnitude above
     the few-ulp round-off of the dot products and of the square root, so the full
     computation's ``max(excess, 0)`` is an exact 0 for every skipped pair (tested near
-    the bound in tests/test_plant_fastpaths.py).
+    the bound in tests/test_guards.py).
     """
     reach = fast_mps * reaction_s + fast_mps * fast_mps / (2.0 * brake_mps2)
     reach *= 1.0 + _SKIP_REL
@@ -289,7 +284,7 @@ def _cap_pairs(
 ) -> dict[int, tuple[float, float]] | None:
     """:func:`_cap_xy` on a sparse list of (drone, hazard) pairs, in plain Python floats.
 
-    The guard and the fence skip the pairs their bound (:func:`_stop_bound_m`) proves
+    The guards skip the pairs their bound (:func:`_stop_bound_m`) proves
     inert; at three drones a handful of pairs remain, and scalar arithmetic on them costs
     a fraction of the two dozen numpy calls of the dense form. Every operation is the
     dense form's, in its order, on IEEE doubles, so the values are bit-identical.
@@ -419,178 +414,10 @@ def geofence_velocity(
     -------
     vel, hit
         (n, 2) velocities to fly, m/s; (n,) which drones' commands were changed.
-
-    Notes
-    -----
-    Fast path, bit-identical to the full computation (:func:`_geofence_dense`): the
-    (drone, segment) pairs beyond the drone's stopping distance are skipped
-    (:func:`_fence_pairs`, :func:`_stop_bound_m`) and the rest capped in Python floats
-    (:func:`_cap_pairs`); a drone outside Ω or held by two walls at once (a corner) takes
-    the full computation.
     """
-    inside = segments.contains(xy_m)
     a = np.asarray(brake_mps2, dtype=np.float64)
-    if a.shape != inside.shape:  # broadcast_to costs ~10 µs a call even when it is a no-op
-        a = np.broadcast_to(a, inside.shape)
-    if not inside.all():  # an overshoot or a nav error (rare): the full computation
-        return _geofence_dense(
-            xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
-        )
-    capped = _geofence_sparse(
-        xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
-    )
-    if capped is None:  # two walls capping one drone (a corner): the full computation
-        return _geofence_dense(
-            xy_m, vel_mps, segments, margin_m, a, reaction_s, return_s, return_max_mps, vel_now_mps
-        )
-    hit = np.zeros(inside.shape, dtype=bool)
-    if not capped:
-        return vel_mps, hit
-    out = vel_mps.copy()
-    for i, vxy in capped.items():
-        out[i] = vxy
-        hit[i] = True
-    return out, hit
-
-
-def _geofence_sparse(
-    xy_m: NDArray[np.float64],
-    vel_mps: NDArray[np.float64],
-    segments: BoundarySegments,
-    margin_m: float,
-    a: NDArray[np.float64],
-    reaction_s: float,
-    return_s: float,
-    return_max_mps: float,
-    vel_now_mps: NDArray[np.float64] | None,
-) -> dict[int, tuple[float, float]] | None:
-    """:func:`geofence_velocity` for drones all inside Ω, on the pairs the bound keeps.
-
-    Same arguments as :func:`_geofence_dense`; returns :func:`_cap_pairs`'s result
-    (drone → capped (v_x, v_y), m/s; None: a corner, left to the full computation).
-    """
-    vel_l = vel_mps.tolist()
-    now_l = None if vel_now_mps is None else vel_now_mps.tolist()
-    drone, wx, wy, dist = _fence_pairs(
-        segments, xy_m, vel_mps, vel_now_mps, vel_l, now_l, a, margin_m, reaction_s
-    )
-    if not drone:
-        return {}
-    # The few pairs left, in Python floats: the full computation's operations and order.
-    a_l = a.tolist()
-    tr2 = reaction_s * reaction_s
-    pull_floor = -return_max_mps * return_s
-    ux, uy, v_allow = [], [], []
-    for i, ex, ey, d in zip(drone, wx, wy, dist, strict=True):
-        inv = 1.0 / max(d, 1e-9)
-        ux.append(ex * inv)  # toward the wall (outward)
-        uy.append(ey * inv)
-        g = d - margin_m
-        ai = a_l[i]
-        va = ai * (math.sqrt(tr2 + 2.0 * max(g, 0.0) / ai) - reaction_s)  # braking_speed_mps
-        va += min(max(g, pull_floor), 0.0) / return_s  # the pull-back inside the margin
-        v_allow.append(va)
-    return _cap_pairs(drone, ux, uy, v_allow, vel_l, now_l)
-
-
-def _fence_pairs(
-    segments: BoundarySegments,
-    xy_m: NDArray[np.float64],
-    vel_mps: NDArray[np.float64],
-    vel_now_mps: NDArray[np.float64] | None,
-    vel_l: list[list[float]],
-    now_l: list[list[float]] | None,
-    a: NDArray[np.float64],
-    margin_m: float,
-    reaction_s: float,
-) -> tuple[list[int], list[float], list[float], list[float]]:
-    """The (drone, segment) pairs :func:`geofence_velocity` must evaluate, as lists.
-
-    A pair is skipped when the full computation provably leaves it alone: its distance
-    beyond the margin exceeds the stopping distance from the faster of the commanded
-    and the current speed (:func:`_stop_bound_m`), or its nearest point is the segment's
-    start vertex (t ≤ 0: held by the previous segment, an infinite gap there). Keeping
-    an inert pair would be harmless (it only costs time). ``fmax``/``max``: a NaN current
-    velocity leaves the bound to the command, as it leaves the cap (the brake-first test
-    is False for NaN). Every drone is inside Ω (the caller sends the others to the full
-    computation).
-
-    Parameters
-    ----------
-    segments
-        Ω's boundary.
-    xy_m, vel_mps, vel_now_mps
-        (n, 2) positions, m; commanded and current velocities, m/s (current: may be None).
-    vel_l, now_l
-        The velocities as nested lists (``tolist``), shared with the caller.
-    a
-        (n,) braking budgets, m/s².
-    margin_m, reaction_s
-        The fence's margin, m, and reaction time, s.
-
-    Returns
-    -------
-    drone, wx, wy, dist
-        (p,) drone index (non-decreasing) and the pair's
-        :meth:`BoundarySegments._components` values, bit-identical to them: the vector
-        to the nearest point, m, and its length, m.
-    """
-    n, s = xy_m.shape[0], segments.len2_m2.size
-    if n * s > _SCALAR_PAIRS_MAX:  # many pairs: numpy's fixed cost is the smaller one
-        fast = np.hypot(vel_mps[:, 0], vel_mps[:, 1])
-        if vel_now_mps is not None:
-            np.fmax(fast, np.hypot(vel_now_mps[:, 0], vel_now_mps[:, 1]), out=fast)
-        bound = _stop_bound_m(fast, a, reaction_s)
-        wx, wy, t, dist = segments._components(xy_m)
-        near = dist - margin_m <= bound[:, None]
-        near &= t > 0.0
-        ii, jj = np.nonzero(near)
-        return ii.tolist(), wx[ii, jj].tolist(), wy[ii, jj].tolist(), dist[ii, jj].tolist()
-    # A few pairs: _components' operations in its order, on Python floats.
-    drone: list[int] = []
-    wxs: list[float] = []
-    wys: list[float] = []
-    for i, ((x, y), (vx, vy), a_i) in enumerate(zip(xy_m.tolist(), vel_l, a.tolist(), strict=True)):
-        f = math.sqrt(vx * vx + vy * vy)
-        if now_l is not None:
-            nx, ny = now_l[i]
-            f = max(f, math.sqrt(nx * nx + ny * ny))
-        b = _stop_bound_m(f, a_i, reaction_s)
-        for ax, ay, dx, dy, inv in segments._rows:
-            rx = x - ax
-            ry = y - ay
-            t = (rx * dx + ry * dy) * inv
-            if t <= 0.0:
-                continue  # the start vertex (NaN goes on, as in the full computation)
-            t = min(t, 1.0)
-            wx = t * dx - rx
-            wy = t * dy - ry
-            # sqrt within a few ulp of hypot: the skip test's slack covers that
-            if math.sqrt(wx * wx + wy * wy) - margin_m <= b:
-                drone.append(i)
-                wxs.append(wx)
-                wys.append(wy)
-    # the kept pairs' distances by numpy's hypot, which math's does not round like
-    return drone, wxs, wys, np.hypot(wxs, wys).tolist() if drone else []
-
-
-def _geofence_dense(
-    xy_m: NDArray[np.float64],
-    vel_mps: NDArray[np.float64],
-    segments: BoundarySegments,
-    margin_m: float,
-    a: NDArray[np.float64],
-    reaction_s: float,
-    return_s: float,
-    return_max_mps: float,
-    vel_now_mps: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """:func:`geofence_velocity`'s full computation, vectorised over every (drone, segment).
-
-    Same arguments (``a``: (n,) braking budgets, m/s²) and result. The reference the
-    sparse path equals, and its fallback for drones outside Ω and for drones capped by
-    two walls at once.
-    """
+    if a.shape != xy_m.shape[:1]:  # broadcast_to costs ~10 µs a call even when it is a no-op
+        a = np.broadcast_to(a, xy_m.shape[:1])
     wx, wy, t, dist = segments._components(xy_m)
     inside = segments.contains(xy_m)
     inv = 1.0 / np.maximum(dist, 1e-9)

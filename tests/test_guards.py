@@ -205,89 +205,30 @@ U_SHAPE = Polygon(
 MARGIN_M = 2.0 + 3.0 * 1.2
 
 
-def _fence_case(segs, rng: np.random.Generator, n: int, spread: float, outside: bool):  # type: ignore[no-untyped-def]
-    """n positions at the bound (±spread) of a random segment, flying at it."""
-    a = rng.uniform(2.0, 5.0, n)
-    xy, vel, vel_now = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
-    for i in range(n):
-        for _ in range(100):
-            j = int(rng.integers(segs.len2_m2.size))
-            f_cmd, f_now = rng.uniform(0.0, 14.0, 2)
-            gap = _reach_m(max(f_cmd, f_now), float(a[i])) * (1.0 + rng.uniform(-spread, spread))
-            d = segs.delta_m[j]
-            normal = np.array([-d[1], d[0]]) / math.sqrt(float(segs.len2_m2[j]))
-            p = segs.start_m[j] + rng.uniform(0.05, 0.95) * d
-            side = 1.0 if segs.contains((p + 0.01 * normal)[None])[0] else -1.0
-            q = p + side * (MARGIN_M + gap) * normal  # inside, toward the wall = -side·normal
-            if outside and i == 0:
-                q = p - side * rng.uniform(0.1, 3.0) * normal
-            elif not segs.contains(q[None])[0]:
-                continue
-            xy[i] = q
-            at_wall = math.atan2(-side * normal[1], -side * normal[0])
-            vel[i] = f_cmd * _unit(at_wall + rng.uniform(-0.4, 0.4))
-            vel_now[i] = f_now * _unit(at_wall + rng.uniform(-0.4, 0.4))
-            break
-    return xy, vel, vel_now, a
-
-
-@pytest.mark.parametrize("scan", ["python", "numpy"])
-@settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    spread=st.sampled_from([1e-12, 1e-9, 1e-6, 1e-2, 0.5]),
-    outside=st.booleans(),
-    n=st.sampled_from([1, 3, 7]),
-)
-def test_geofence_fast_path_equals_the_full_computation_at_the_bound(
-    monkeypatch, scan: str, seed: int, spread: float, outside: bool, n: int
-) -> None:  # type: ignore[no-untyped-def]
-    if scan == "numpy":
-        monkeypatch.setattr(sg, "_SCALAR_PAIRS_MAX", 0)
-    segs = sg.BoundarySegments.from_polygon(U_SHAPE)
-    xy, vel, vel_now, a = _fence_case(segs, np.random.default_rng(seed), n, spread, outside)
-    for now in (vel_now, None):
-        got = sg.geofence_velocity(xy, vel, segs, MARGIN_M, a, vel_now_mps=now)
-        ref = sg._geofence_dense(xy, vel, segs, MARGIN_M, a, REACTION_S, 2.0, 2.0, now)
-        assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
-
-
-@pytest.mark.parametrize("pairs_max", [0, 10**6])  # the numpy scan, the Python scan
-def test_geofence_pairs_are_the_components_bit_for_bit(monkeypatch, pairs_max: int) -> None:  # type: ignore[no-untyped-def]
-    """Both scans return :meth:`BoundarySegments._components`' values for the kept pairs."""
-    monkeypatch.setattr(sg, "_SCALAR_PAIRS_MAX", pairs_max)
-    segs = sg.BoundarySegments.from_polygon(U_SHAPE)
-    rng = np.random.default_rng(3)
-    xy = np.array([p for p in rng.uniform(0, 300, (60, 2)) if segs.contains(p[None])[0]])[:8]
-    vel = rng.normal(0.0, 30.0, xy.shape)  # fast: most pairs are kept
-    a = np.full(xy.shape[0], 3.0)
-    wx, wy, t, dist = segs._components(xy)
-    py = sg._fence_pairs(segs, xy, vel, None, vel.tolist(), None, a, MARGIN_M, REACTION_S)
-    assert len(py[0]) > 10
-    for i, ex, ey, d in zip(*py, strict=True):
-        j = int(np.flatnonzero((wx[i] == ex) & (wy[i] == ey))[0])
-        assert d == dist[i, j] and t[i, j] > 0.0
-
-
-def test_geofence_corner_goes_to_the_full_computation(monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    calls = []
-    dense = sg._geofence_dense
-
-    def spy(*args):  # type: ignore[no-untyped-def]
-        calls.append(1)
-        return dense(*args)
-
-    monkeypatch.setattr(sg, "_geofence_dense", spy)
+def test_geofence_caps_the_approach_to_the_braking_speed_by_hand() -> None:
+    """Square 0..100 m, margin 5.6 m, a = 3 m/s², t_r = 0.6 s. A drone at x = 80 flying
+    east at 12 m/s: gap 100 − 80 − 5.6 = 14.4 m, V = 3 (√(0.36 + 9.6) − 0.6) ≈ 7.668 m/s;
+    the north component is kept. One in the middle is left alone."""
     segs = sg.BoundarySegments.from_polygon(Polygon([(0, 0), (100, 0), (100, 100), (0, 100)]))
-    xy = np.array([[94.0, 94.0], [50.0, 50.0]])  # one drone in the NE corner
-    vel = np.array([[8.0, 8.0], [1.0, 0.0]])  # flying into it
+    xy = np.array([[80.0, 50.0], [50.0, 50.0]])
+    vel = np.array([[12.0, 3.0], [5.0, 0.0]])
     out, hit = sg.geofence_velocity(xy, vel, segs, MARGIN_M, np.full(2, 3.0))
-    assert calls == [1]
-    assert hit.tolist() == [True, False] and np.all(out[0] < vel[0])
-    ref = dense(xy, vel, segs, MARGIN_M, np.full(2, 3.0), REACTION_S, 2.0, 2.0, None)
-    assert np.array_equal(out, ref[0])
+    v_allow = 3.0 * (math.sqrt(0.36 + 2.0 * 14.4 / 3.0) - 0.6)
+    assert v_allow == pytest.approx(7.668, abs=1e-3)
+    assert hit.tolist() == [True, False]
+    assert out[0, 0] == pytest.approx(v_allow, abs=1e-12) and out[0, 1] == 3.0
+    assert out[1].tolist() == [5.0, 0.0]
+
+
+def test_geofence_pulls_back_inside_the_margin_and_from_outside() -> None:
+    """2 m inside the wall (3.6 m into the 5.6 m margin): the limit is the pull-back
+    −3.6 / 2 = −1.8 m/s (V(0) = 0), so a hovering drone is sent inward at 1.8 m/s; 1 m
+    outside, only the nearest wall pulls, at −min(6.6, 4) / 2 = −2 m/s (the cap)."""
+    segs = sg.BoundarySegments.from_polygon(Polygon([(0, 0), (100, 0), (100, 100), (0, 100)]))
+    xy = np.array([[98.0, 50.0], [101.0, 50.0]])
+    out, hit = sg.geofence_velocity(xy, np.zeros((2, 2)), segs, MARGIN_M, np.full(2, 3.0))
+    assert hit.tolist() == [True, True]
+    np.testing.assert_allclose(out, [[-1.8, 0.0], [-2.0, 0.0]], atol=1e-12)
 
 
 def test_contains_is_shapely_contains_xy_including_the_boundary() -> None:
