@@ -14,17 +14,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autopilot.cascade import quat_xyzw_to_rotmat
 from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
-from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
 from sim3d.multirotor import (
     DroneStatus,
-    FailurePolicy,
     MultirotorSwarm,
-    OutPolicy,
     OutReason,
     ground_effect_factor,
-    quat_to_rotmat,
     yaw_from_quat,
 )
 from sim3d.world import World, check_rates
@@ -71,7 +69,7 @@ def test_quaternion_helpers_match_pybullet() -> None:
     eul = rng.uniform(-1.0, 1.0, size=(5, 3))
     q = np.array([p.getQuaternionFromEuler(e.tolist()) for e in eul])
     r_pb = np.array([np.reshape(p.getMatrixFromQuaternion(qi.tolist()), (3, 3)) for qi in q])
-    np.testing.assert_allclose(quat_to_rotmat(q), r_pb, atol=1e-12)
+    np.testing.assert_allclose(quat_xyzw_to_rotmat(q), r_pb, atol=1e-12)
     q_yaw = np.array([p.getQuaternionFromEuler([0.0, 0.0, y]) for y in (0.3, -2.0)])
     np.testing.assert_allclose(yaw_from_quat(q_yaw), [0.3, -2.0], atol=1e-12)
 
@@ -82,7 +80,7 @@ def test_rotation_matrices_are_proper_rotations(q: list[float]) -> None:
     qa = np.asarray(q)
     if np.linalg.norm(qa) < 1e-3:
         return
-    r = quat_to_rotmat(qa / np.linalg.norm(qa))
+    r = quat_xyzw_to_rotmat(qa[None] / np.linalg.norm(qa))[0]
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
 
@@ -251,14 +249,15 @@ def test_two_drones_colliding_are_both_out() -> None:
     af = load_airframe("x500")
     with World() as w:
         start = [[-2.0, 0, 10.0], [2.0, 0, 10.0], [0.0, 20.0, 10.0]]
-        s = MultirotorSwarm(w, [af] * 3, start, out_policy=OutPolicy.FALL)
+        s = MultirotorSwarm(w, [af] * 3, start)
         wind = np.array([[15.0, 0, 0], [-15.0, 0, 0], [0, 0, 0]])
         for _ in range(2 * 240):
             s.step(hover_cmd(s), wind)
         assert s.alive.tolist() == [False, False, True]
         assert {e.reason for e in s.crash_events} == {OutReason.COLLISION}
-        # FALL keeps the wrecks as debris: they drop while the third hovers.
-        assert s.state().pos_m[:2, 2].max() < 10.0 - 0.5
+        # The wrecks leave the world: nothing touches any more, the third hovers on.
+        assert len(p.getContactPoints(physicsClientId=w.cid)) == 0
+        assert abs(s.state().pos_m[2, 2] - 10.0) < 0.1
 
 
 def test_hard_ground_impact_is_a_crash_and_a_soft_touchdown_a_landing() -> None:
@@ -294,18 +293,6 @@ def test_nan_command_marks_that_drone_failed_and_the_rest_fly_on() -> None:
         assert s.out_reason[0] is OutReason.NON_FINITE and s.alive[1]
         assert np.isfinite(s.state().pos_m).all()
         assert abs(s.state().pos_m[1, 2] - 10.0) < 1e-6
-
-
-def test_nan_wind_and_nan_command_raise_simulation_failure_when_asked() -> None:
-    af = load_airframe("x500")
-    with World() as w:
-        s = MultirotorSwarm(w, [af], [[0, 0, 10.0]], failure_policy=FailurePolicy.RAISE)
-        with pytest.raises(SimulationFailure, match="non_finite"):
-            s.step(hover_cmd(s), np.array([[np.nan, 0.0, 0.0]]))
-    with World() as w:
-        s = MultirotorSwarm(w, [af], [[0, 0, 10.0]], failure_policy=FailurePolicy.RAISE)
-        with pytest.raises(SimulationFailure, match="rotor command"):
-            s.step(np.full((1, 4), np.inf))
 
 
 def test_a_diverging_state_is_a_failure_with_its_reason() -> None:

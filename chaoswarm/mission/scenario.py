@@ -27,11 +27,15 @@ from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, Params
 from chaoswarm.core import limits as L
 from chaoswarm.core.config import (
+    FAULT_TYPES,
     AutopilotConfig,
+    DroneLoss,
     FaultConfig,
     FaultKind,
     GnssConfig,
+    GnssDropout,
     GnssPreset,
+    LinkBlackout,
     LinkConfig,
     PhysicsConfig,
     WindConfig,
@@ -374,6 +378,34 @@ def build_dataclass(cls: type, table: dict[str, Any], prefix: str) -> Any:
         raise
 
 
+_FAULT_KEYS = ("drone", "at_s", "from_s", "to_s")
+
+
+def _fault(table: Any, prefix: str) -> FaultConfig:
+    """One ``[[faults]]`` table: its ``kind`` picks the type (:data:`FAULT_TYPES`); a key
+    that kind does not use, or one it needs and lacks, is a one-line error."""
+    if not isinstance(table, dict):
+        raise ScenarioError(prefix, table, "a [[faults]] table")
+    allowed = ", ".join(sorted((*_FAULT_KEYS, "kind")))
+    for k in table:
+        if k != "kind" and k not in _FAULT_KEYS:
+            raise ScenarioError(f"{prefix}.{k}", table[k], f"a known key (one of {allowed})")
+    if "kind" not in table:
+        raise ScenarioError(f"{prefix}.kind", None, "a value (required)")
+    kind = _coerce(FaultKind, table["kind"], f"{prefix}.kind")
+    cls = FAULT_TYPES[kind]
+    need = {f.name for f in fields(cls) if f.init}
+    for k in _FAULT_KEYS:
+        if k in need and k not in table:
+            raise ScenarioError(
+                f"{prefix}.{k}", None, f"a value (required for kind = {kind.value!r})"
+            )
+        if k not in need and k in table:
+            v = _coerce(int if k == "drone" else float, table[k], f"{prefix}.{k}")
+            raise ScenarioError(f"{prefix}.{k}", v, f"nothing (not used by kind = {kind.value!r})")
+    return build_dataclass(cls, {k: v for k, v in table.items() if k != "kind"}, prefix)
+
+
 # --- loading ------------------------------------------------------------------------------------
 
 _TOP = {
@@ -581,7 +613,7 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
         raise ScenarioError("faults", faults_raw, "an array of [[faults]] tables")
     if len(faults_raw) > L.MAX_FAULTS:
         raise ScenarioError("faults", f"{len(faults_raw)} faults", f"at most {L.MAX_FAULTS}")
-    faults = tuple(_coerce(FaultConfig, f, f"faults[{i}]") for i, f in enumerate(faults_raw))
+    faults = tuple(_fault(f, f"faults[{i}]") for i, f in enumerate(faults_raw))
     scenario = Scenario(
         name=name,
         seed=seed,
@@ -645,8 +677,6 @@ def _check_engine(engine: Any) -> None:
 def _check_faults(scenario: Scenario) -> None:
     """Every fault starts within the mission; a drone index exists."""
     faults = scenario.faults
-    if len(faults) > L.MAX_FAULTS:
-        raise ScenarioError("faults", f"{len(faults)} faults", f"at most {L.MAX_FAULTS}")
     n = scenario.n_drones
     end = scenario.mission.duration_s
     for i, f in enumerate(faults):
@@ -776,11 +806,14 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
 __all__ = [
     "AutopilotConfig",
     "ControllerConfig",
+    "DroneLoss",
     "FaultConfig",
     "FaultKind",
     "FleetConfig",
     "GnssConfig",
+    "GnssDropout",
     "GnssPreset",
+    "LinkBlackout",
     "LinkConfig",
     "MissionConfig",
     "Mode",
