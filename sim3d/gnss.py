@@ -37,6 +37,7 @@ __all__ = [
     "GnssFix",
     "GnssParams",
     "GnssReceiver",
+    "TruthHistory",
     "preset",
 ]
 
@@ -110,40 +111,36 @@ def _split(total_sigma: float) -> tuple[float, float]:
     return white, math.sqrt(total_sigma**2 - white**2)
 
 
+def _noisy(
+    rate_hz: float, lag_s: float, sigma: tuple[float, float], vel_sigma: tuple[float, float]
+) -> GnssParams:
+    """A noisy receiver: fix rate, Hz; lag, s; (horizontal, vertical) total position σ, m,
+    each split into white and Gauss–Markov bias (τ = 60 s); velocity σ, m/s."""
+    white_h, bias_h = _split(sigma[0])
+    white_v, bias_v = _split(sigma[1])
+    return GnssParams(
+        rate_hz=rate_hz,
+        lag_s=lag_s,
+        sigma_m=white_h,
+        sigma_v_m=white_v,
+        bias_sigma_m=bias_h,
+        bias_sigma_v_m=bias_v,
+        bias_tau_s=60.0,
+        vel_sigma_mps=vel_sigma[0],
+        vel_sigma_v_mps=vel_sigma[1],
+    )
+
+
 def _consumer() -> GnssParams:
     # 2.5 m CEP (u-blox M8/M9 datasheet, open sky) -> σ = 2.5 / 1.1774 = 2.12 m per axis
     # in total; vertical error 1.5x horizontal (typical VDOP/HDOP ratio).
     total_h = 2.5 / CEP_PER_SIGMA
-    white_h, bias_h = _split(total_h)
-    white_v, bias_v = _split(1.5 * total_h)
-    return GnssParams(
-        rate_hz=5.0,
-        lag_s=0.15,
-        sigma_m=white_h,
-        sigma_v_m=white_v,
-        bias_sigma_m=bias_h,
-        bias_sigma_v_m=bias_v,
-        bias_tau_s=60.0,
-        vel_sigma_mps=0.1,
-        vel_sigma_v_mps=0.15,
-    )
+    return _noisy(5.0, 0.15, (total_h, 1.5 * total_h), (0.1, 0.15))
 
 
 def _rtk() -> GnssParams:
     # RTK fixed: ≈ 1 cm + 1 ppm horizontal; 2 cm per axis in total, vertical 1.5x.
-    white_h, bias_h = _split(0.02)
-    white_v, bias_v = _split(0.03)
-    return GnssParams(
-        rate_hz=10.0,
-        lag_s=0.05,
-        sigma_m=white_h,
-        sigma_v_m=white_v,
-        bias_sigma_m=bias_h,
-        bias_sigma_v_m=bias_v,
-        bias_tau_s=60.0,
-        vel_sigma_mps=0.02,
-        vel_sigma_v_mps=0.03,
-    )
+    return _noisy(10.0, 0.05, (0.02, 0.03), (0.02, 0.03))
 
 
 def _perfect() -> GnssParams:
@@ -234,6 +231,44 @@ class GnssFix:
         }
 
 
+class TruthHistory:
+    """Recent true states, (n, 3) positions m and velocities m/s, kept ``keep_s`` back.
+
+    The receiver interpolates its fix epochs in it, and the navigation filter the error
+    of a fix at its epoch; both read it with :meth:`at`.
+    """
+
+    def __init__(self, keep_s: float) -> None:
+        self.keep_s = keep_s
+        self.t: deque[float] = deque()
+        self.pos: deque[NDArray[np.float64]] = deque()
+        self.vel: deque[NDArray[np.float64]] = deque()
+
+    def push(self, t_s: float, pos: NDArray[np.float64], vel: NDArray[np.float64]) -> None:
+        """Append the state at ``t_s`` (s, not before the newest); drop what is too old."""
+        self.t.append(t_s)
+        self.pos.append(pos)
+        self.vel.append(vel)
+        while len(self.t) > 2 and self.t[1] <= t_s - self.keep_s:
+            self.t.popleft()
+            self.pos.popleft()
+            self.vel.popleft()
+
+    def at(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Linear interpolation at ``t_s`` (held beyond both ends): (n, 3) m, (n, 3) m/s."""
+        times = np.fromiter(self.t, dtype=np.float64, count=len(self.t))
+        i = int(np.searchsorted(times, t_s, side="right"))
+        if i == 0:
+            return self.pos[0], self.vel[0]
+        if i == len(times):
+            return self.pos[-1], self.vel[-1]
+        a = (t_s - times[i - 1]) / (times[i] - times[i - 1])
+        return (
+            (1 - a) * self.pos[i - 1] + a * self.pos[i],
+            (1 - a) * self.vel[i - 1] + a * self.vel[i],
+        )
+
+
 class GnssReceiver:
     """n independent receivers of one type.
 
@@ -261,10 +296,7 @@ class GnssReceiver:
         # Keep enough history to look back lag_s from the newest push, plus slack for a
         # fix epoch that precedes the newest push by up to one fix period.
         period = 0.0 if p.rate_hz is None else 1.0 / p.rate_hz
-        self._keep_s = p.lag_s + period + 0.5
-        self._hist_t: deque[float] = deque()
-        self._hist_pos: deque[NDArray[np.float64]] = deque()
-        self._hist_vel: deque[NDArray[np.float64]] = deque()
+        self._hist = TruthHistory(p.lag_s + period + 0.5)
         self._bias: NDArray[np.float64] | None = None  # (n, 3)
         self._last_epoch_idx: int | None = None  # j of the last fix epoch
         self._last_fix_t: float | None = None
@@ -291,32 +323,13 @@ class GnssReceiver:
         vel = np.array(vel_mps, dtype=np.float64)
         if pos.shape != (self.n, 3) or vel.shape != (self.n, 3):
             raise ValueError(f"pos_m and vel_mps must have shape ({self.n}, 3)")
-        if self._hist_t and t_s < self._hist_t[-1]:
-            raise ValueError(f"push_truth time went backwards: {t_s} < {self._hist_t[-1]}")
-        if self._hist_t and t_s == self._hist_t[-1]:
-            self._hist_pos[-1], self._hist_vel[-1] = pos, vel
+        h = self._hist
+        if h.t and t_s < h.t[-1]:
+            raise ValueError(f"push_truth time went backwards: {t_s} < {h.t[-1]}")
+        if h.t and t_s == h.t[-1]:
+            h.pos[-1], h.vel[-1] = pos, vel
             return
-        self._hist_t.append(float(t_s))
-        self._hist_pos.append(pos)
-        self._hist_vel.append(vel)
-        while len(self._hist_t) > 2 and self._hist_t[1] <= t_s - self._keep_s:
-            self._hist_t.popleft()
-            self._hist_pos.popleft()
-            self._hist_vel.popleft()
-
-    def _truth_at(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Linear interpolation of the pushed truth at ``t_s``, held beyond both ends."""
-        times = np.fromiter(self._hist_t, dtype=np.float64, count=len(self._hist_t))
-        i = int(np.searchsorted(times, t_s, side="right"))
-        if i == 0:
-            return self._hist_pos[0], self._hist_vel[0]
-        if i == len(times):
-            return self._hist_pos[-1], self._hist_vel[-1]
-        t0, t1 = times[i - 1], times[i]
-        a = (t_s - t0) / (t1 - t0)
-        pos = (1 - a) * self._hist_pos[i - 1] + a * self._hist_pos[i]
-        vel = (1 - a) * self._hist_vel[i - 1] + a * self._hist_vel[i]
-        return pos, vel
+        h.push(float(t_s), pos, vel)
 
     def _due_epoch(self, t_s: float) -> tuple[int, float] | None:
         """(j, t_j) of a fix epoch not yet produced at call time ``t_s``, else None."""
@@ -344,7 +357,7 @@ class GnssReceiver:
         If several epochs elapsed since the last call, only the newest is produced
         (the bias still evolves over the whole interval).
         """
-        if not self._hist_t:
+        if not self._hist.t:
             raise RuntimeError("GnssReceiver.measure called before any push_truth")
         new = np.zeros(self.n, dtype=bool)
         due = self._due_epoch(t_s)
@@ -366,7 +379,7 @@ class GnssReceiver:
                 phi = math.exp(-dt / p.bias_tau_s)
                 self._bias = phi * self._bias + self._sigma_bias * math.sqrt(1 - phi**2) * w_bias
             epoch = t_fix - p.lag_s
-            pos, vel = self._truth_at(epoch)
+            pos, vel = self._hist.at(epoch)
             ok = ~(lost | self._dropped(t_fix))
             self._pos = np.where(ok[:, None], pos + self._bias + nu, np.nan)
             self._vel = np.where(ok[:, None], vel + mu, np.nan)

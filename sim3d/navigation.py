@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import math
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -23,7 +22,7 @@ from numpy.typing import NDArray
 from chaoswarm.core.config import GnssConfig
 from chaoswarm.core.rng import Stream, rng_for
 
-from .gnss import GnssParams, GnssReceiver
+from .gnss import GnssParams, GnssReceiver, TruthHistory
 from .gnss import preset as gnss_preset
 from .multirotor import MultirotorSwarm
 
@@ -78,39 +77,6 @@ def gnss_params_from_config(gc: GnssConfig) -> GnssParams:
         bias_sigma_v_m=1.5 * bias,
         bias_tau_s=over.get("bias_tau_s", 60.0),
     )
-
-
-class _TruthHistory:
-    """Recent true states at the read instants, to get a GNSS fix's error at its epoch."""
-
-    def __init__(self, keep_s: float) -> None:
-        self.keep_s = keep_s
-        self.t: deque[float] = deque()
-        self.pos: deque[NDArray[np.float64]] = deque()
-        self.vel: deque[NDArray[np.float64]] = deque()
-
-    def push(self, t_s: float, pos: NDArray[np.float64], vel: NDArray[np.float64]) -> None:
-        self.t.append(t_s)
-        self.pos.append(pos)
-        self.vel.append(vel)
-        while len(self.t) > 2 and self.t[1] <= t_s - self.keep_s:
-            self.t.popleft()
-            self.pos.popleft()
-            self.vel.popleft()
-
-    def at(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Linear interpolation at ``t_s`` (held beyond both ends), as the receiver does."""
-        times = np.fromiter(self.t, dtype=np.float64, count=len(self.t))
-        i = int(np.searchsorted(times, t_s, side="right"))
-        if i == 0:
-            return self.pos[0], self.vel[0]
-        if i == len(times):
-            return self.pos[-1], self.vel[-1]
-        a = (t_s - times[i - 1]) / (times[i] - times[i - 1])
-        return (
-            (1 - a) * self.pos[i - 1] + a * self.pos[i],
-            (1 - a) * self.vel[i - 1] + a * self.vel[i],
-        )
 
 
 class TrueState:
@@ -183,7 +149,7 @@ class Navigation:
         self.every_ap = rate is None  #: 'perfect': a fix at every autopilot step
         #: the fix period, s (the autopilot period for 'perfect')
         self.period_s = 1.0 / autopilot_hz if rate is None else 1.0 / rate
-        self._history = _TruthHistory(params.lag_s + self.period_s + 0.5)
+        self._history = TruthHistory(params.lag_s + self.period_s + 0.5)
         self.truth = TrueState(swarm, self._dt, (self.receiver.push_truth, self._history.push))
         self._err_pos = np.zeros((n, 3))
         self._err_vel = np.zeros((n, 3))

@@ -66,6 +66,13 @@ def _as_positions(pos_m: ArrayLike) -> NDArray[np.float64]:
     return pos
 
 
+def _require(key: str, value: float, *, allow_zero: bool = False) -> None:
+    """Raise :class:`ScenarioError` for ``key`` unless ``value`` is finite and > 0 (>= 0)."""
+    ok = value >= 0.0 if allow_zero else value > 0.0
+    if not (math.isfinite(value) and ok):
+        raise ScenarioError(key, value, "a number >= 0" if allow_zero else "a number > 0")
+
+
 def wind_velocity_enu(speed_mps: float, from_rad: float) -> NDArray[np.float64]:
     """ENU air velocity of a wind of ``speed_mps`` blowing FROM compass bearing ``from_rad``.
 
@@ -228,10 +235,8 @@ class DiscreteGust:
     _vt: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.amplitude_mps) and self.amplitude_mps >= 0.0):
-            raise ScenarioError("wind.gust_amplitude_mps", self.amplitude_mps, "a number >= 0")
-        if not (math.isfinite(self.length_m) and self.length_m > 0.0):
-            raise ScenarioError("wind.gust_length_m", self.length_m, "a number > 0")
+        _require("wind.gust_amplitude_mps", self.amplitude_mps, allow_zero=True)
+        _require("wind.gust_length_m", self.length_m)
         if not math.isfinite(self.start_s):
             raise ScenarioError("wind.gust_start_s", self.start_s, "a finite time in s")
         vt = self.mean.speed_mps if self.travel_speed_mps is None else self.travel_speed_mps
@@ -325,8 +330,7 @@ def dryden_params(altitude_m: float, w20_mps: float) -> DrydenParams:
     """
     if not (math.isfinite(altitude_m) and altitude_m * FT_PER_M < _LOW_ALT_MAX_FT):
         raise ScenarioError("wind.altitude_m", altitude_m, "a height < 304.8 m (1000 ft)")
-    if not (math.isfinite(w20_mps) and w20_mps >= 0.0):
-        raise ScenarioError("wind.turbulence_w20_mps", w20_mps, "a number >= 0")
+    _require("wind.turbulence_w20_mps", w20_mps, allow_zero=True)
     h_ft = max(altitude_m * FT_PER_M, _LOW_ALT_MIN_FT)
     base = 0.177 + 0.000823 * h_ft
     l_uv_ft = h_ft / base**1.2
@@ -418,10 +422,8 @@ class DrydenWind:
         rng: np.random.Generator,
         w20_mps: float | None = None,
     ) -> None:
-        if not (math.isfinite(airspeed_mps) and airspeed_mps > 0.0):
-            raise ScenarioError("wind.airspeed_mps", airspeed_mps, "a number > 0")
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise ScenarioError("wind.dt_s", dt_s, "a number > 0")
+        _require("wind.airspeed_mps", airspeed_mps)
+        _require("wind.dt_s", dt_s)
         self.mean = mean
         self.airspeed_mps = float(airspeed_mps)
         self.dt_s = float(dt_s)
@@ -531,12 +533,9 @@ class ShearedWind:
         exponent: float = 1.0 / 7.0,
         min_height_m: float = 0.1,
     ) -> None:
-        if not (math.isfinite(ref_height_m) and ref_height_m > 0.0):
-            raise ScenarioError("wind.shear_ref_height_m", ref_height_m, "a number > 0")
-        if not (math.isfinite(exponent) and exponent >= 0.0):
-            raise ScenarioError("wind.shear_exponent", exponent, "a number >= 0")
-        if not (math.isfinite(min_height_m) and min_height_m > 0.0):
-            raise ScenarioError("wind.shear_min_height_m", min_height_m, "a number > 0")
+        _require("wind.shear_ref_height_m", ref_height_m)
+        _require("wind.shear_exponent", exponent, allow_zero=True)
+        _require("wind.shear_min_height_m", min_height_m)
         self.inner = inner
         self.ref_height_m = float(ref_height_m)
         self.exponent = float(exponent)

@@ -20,17 +20,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from chaoswarm.core.files import atomic_write
-from chaoswarm.core.plant import Commands, Event, Observation, Plant, Truth
+from chaoswarm.core.plant import Commands, Observation, Truth
+from chaoswarm.mission.replay import PlantWrapper
 
 #: Format tag inside series.npz; a reader refuses other versions.
 SERIES_VERSION = 1
 
 
 @dataclass
-class SeriesRecorder:
+class SeriesRecorder(PlantWrapper):
     """A plant that keeps every observation and true state, and otherwise is ``inner``."""
 
-    inner: Plant
     obs: list[Observation] = field(default_factory=list)
     truths: list[Truth] = field(default_factory=list)
     attitude: list[NDArray[np.float64]] = field(default_factory=list)
@@ -54,22 +54,6 @@ class SeriesRecorder:
         if swarm is not None:
             self.attitude.append(np.asarray(swarm.state()[2], dtype=np.float32))
 
-    @property
-    def name(self) -> str:
-        return self.inner.name
-
-    @property
-    def n_drones(self) -> int:
-        return self.inner.n_drones
-
-    @property
-    def observes_truth(self) -> bool:
-        return self.inner.observes_truth
-
-    @property
-    def nav_sigma_m(self) -> float:
-        return self.inner.nav_sigma_m
-
     def observe(self) -> Observation:
         obs = self.inner.observe()
         if not self.obs:  # the loop's first look, at t = 0
@@ -80,21 +64,6 @@ class SeriesRecorder:
         obs = self.inner.step(commands, dt_s)
         self._record(obs)
         return obs
-
-    def truth(self) -> Truth:
-        return self.inner.truth()
-
-    def drain_events(self) -> list[Event]:
-        return self.inner.drain_events()
-
-    def extra_metrics(self) -> dict[str, float]:
-        return self.inner.extra_metrics()
-
-    def series(self) -> dict[str, NDArray[np.float64]]:
-        return self.inner.series()
-
-    def close(self) -> None:
-        self.inner.close()
 
 
 @dataclass

@@ -23,18 +23,22 @@ from chaoswarm.mission.loop import load_plant_factory, run_mission
 from chaoswarm.mission.result import MissionResult
 from chaoswarm.mission.scenario import PlantKind, Scenario
 
-__all__ = ["CommandLog", "RecordingPlant", "record_mission", "replay"]
+__all__ = ["CommandLog", "PlantWrapper", "RecordingPlant", "record_mission", "replay"]
 
 #: (commands, tick length in s) in the order the plant received them
 CommandLog = list[tuple[Commands, float]]
 
 
 @dataclass
-class RecordingPlant:
-    """A plant that keeps every command it is stepped with, and otherwise is ``inner``."""
+class PlantWrapper:
+    """A plant that is ``inner`` in every respect; subclasses override what they record.
+
+    Both wrappers a mission is flown through (:class:`RecordingPlant` here and
+    ``chaoswarm.app.series.SeriesRecorder``) delegate the whole
+    :class:`~chaoswarm.core.plant.Plant` protocol, so the delegation lives once.
+    """
 
     inner: Plant
-    log: CommandLog = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -56,7 +60,6 @@ class RecordingPlant:
         return self.inner.observe()
 
     def step(self, commands: Commands, dt_s: float) -> Observation:
-        self.log.append((commands, dt_s))
         return self.inner.step(commands, dt_s)
 
     def truth(self) -> Truth:
@@ -73,6 +76,17 @@ class RecordingPlant:
 
     def close(self) -> None:
         self.inner.close()
+
+
+@dataclass
+class RecordingPlant(PlantWrapper):
+    """A plant that keeps every command it is stepped with, and otherwise is ``inner``."""
+
+    log: CommandLog = field(default_factory=list)
+
+    def step(self, commands: Commands, dt_s: float) -> Observation:
+        self.log.append((commands, dt_s))
+        return self.inner.step(commands, dt_s)
 
 
 def record_mission(scenario: Scenario) -> tuple[MissionResult, CommandLog]:
