@@ -457,7 +457,41 @@ def brake_budget_mps2(max_tilt_rad: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array([GUARD_BRAKE_FRACTION * G_MPS2 * math.tan(t) for t in max_tilt_rad])
 
 
-class ObstacleGuard:
+class _Guard:
+    """What the three onboard guards share: the per-drone count :attr:`hits` of the steps
+    a guard changed the command, and the (track, speed) of a capped command."""
+
+    hits: NDArray[np.int64]  #: (n,) autopilot steps the guard changed the command
+
+    def _counted(
+        self,
+        v: NDArray[np.float64],
+        hit: NDArray[np.bool_],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(n,) track, rad, and speed, m/s, of the capped velocities ``v`` (n, 2) where
+        ``hit``, the command elsewhere; counts the ``hit`` drones."""
+        if not hit.any():
+            return track, speed
+        self.hits += hit
+        return _track_speed(v, hit, track, speed)
+
+    def _counted_pairs(
+        self,
+        capped: dict[int, tuple[float, float]],
+        track: NDArray[np.float64],
+        speed: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`_counted` for the sparse scan's ``capped`` {drone: (v_x, v_y)} m/s."""
+        if not capped:
+            return track, speed
+        new_track, new_speed, hit = _capped_track_speed(capped, track, speed)
+        self.hits += hit
+        return new_track, new_speed
+
+
+class ObstacleGuard(_Guard):
     """Onboard collision prevention against the obstacle discs (like PX4's).
 
     The engine steers clear of obstacles on the grid's terms (an instant turn; a blocked
@@ -546,11 +580,7 @@ class ObstacleGuard:
         capped = _cap_pairs(drone, ux, uy, v_allow, v.tolist(), vel_m[:, :2].tolist())
         if capped is None:  # two discs capping one drone, or a NaN: the full computation
             return self.dense(pos_m, vel_m, v, track, speed)
-        if not capped:
-            return track, speed
-        new_track, new_speed, hit = _capped_track_speed(capped, track, speed)
-        self.hits += hit
-        return new_track, new_speed
+        return self._counted_pairs(capped, track, speed)
 
     def _pairs(
         self, pos: NDArray[np.float64], vel_now: NDArray[np.float64], speed: NDArray[np.float64]
@@ -624,13 +654,10 @@ class ObstacleGuard:
         v_allow = braking_speed_mps(gap, self.brake_mps2[:, None], GUARD_REACTION_S)
         inv = -1.0 / np.maximum(dist, 1e-9)  # toward = drone -> disc centre
         v, hit = _cap_xy(v, rx * inv, ry * inv, v_allow, vel_now[:, :2])
-        if not hit.any():
-            return track, speed
-        self.hits += hit
-        return _track_speed(v, hit, track, speed)
+        return self._counted(v, hit, track, speed)
 
 
-class Geofence:
+class Geofence(_Guard):
     """Onboard geofence (like PX4's): keep the commanded velocity from leaving Ω.
 
     The engine's look-ahead rejects headings whose ray leaves Ω, but it assumes the grid
@@ -717,10 +744,7 @@ class Geofence:
             return_max_mps=GEOFENCE_RETURN_MAX_MPS,
             vel_now_mps=vel_now,
         )
-        if not hit.any():
-            return track, speed
-        self.hits += hit
-        return _track_speed(v, hit, track, speed)
+        return self._counted(v, hit, track, speed)
 
 
 #: What a command packet relays of the swarm: each drone's newest report time (s), position
@@ -728,7 +752,7 @@ class Geofence:
 PeerView = tuple[list[float], list[list[float]], list[list[float]], list[bool]]
 
 
-class NeighbourGuard:
+class NeighbourGuard(_Guard):
     """Onboard drone-drone collision prevention: each other drone is a moving disc.
 
     Drone i sees drone j where j's newest relayed report (position q_j and velocity w_j at
@@ -851,15 +875,8 @@ class NeighbourGuard:
             toward[drone, cols, 1] = uy
             allow[drone, cols] = v_allow
             v, hit = cap_approach(vel_cmd, toward, allow, nav_vel[:, :2])
-            if not hit.any():
-                return track, speed
-            self.hits += hit
-            return _track_speed(v, hit, track, speed)
-        if not capped:
-            return track, speed
-        new_track, new_speed, hit = _capped_track_speed(capped, track, speed)
-        self.hits += hit
-        return new_track, new_speed
+            return self._counted(v, hit, track, speed)
+        return self._counted_pairs(capped, track, speed)
 
     def _pairs(
         self,

@@ -25,7 +25,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Protocol, runtime_checkable
 
@@ -298,15 +298,7 @@ class DrydenParams:
     sigma_w_mps: float  #: vertical intensity
 
     def to_json(self) -> dict[str, float]:
-        return {
-            "altitude_m": self.altitude_m,
-            "L_u_m": self.L_u_m,
-            "L_v_m": self.L_v_m,
-            "L_w_m": self.L_w_m,
-            "sigma_u_mps": self.sigma_u_mps,
-            "sigma_v_mps": self.sigma_v_mps,
-            "sigma_w_mps": self.sigma_w_mps,
-        }
+        return asdict(self)
 
 
 def dryden_params(altitude_m: float, w20_mps: float) -> DrydenParams:

@@ -24,8 +24,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from chaoswarm.app.plots import coverage_map
-from chaoswarm.core.files import save_figure_atomic
+from chaoswarm.app.plots import coverage_map, save_figures
 from chaoswarm.mission.result import MissionResult
 
 __all__ = [
@@ -182,17 +181,10 @@ def altitude_track_figure(r: MissionResult):
 
 def save_physics_plots(r: MissionResult, out_dir: Path, *, overwrite: bool = True) -> list[Path]:
     """Write the four physics PNGs of the module docstring into ``out_dir``; return the paths."""
-    out_dir = Path(out_dir)
-    written = []
-    for name, make in (
+    makers = (
         ("trajectories.png", trajectories_figure),
         ("coverage_true_vs_claimed.png", coverage_true_vs_claimed_figure),
         ("wind_estimate.png", wind_estimate_figure),
         ("altitude_track.png", altitude_track_figure),
-    ):
-        fig = make(r)
-        try:
-            written.append(save_figure_atomic(out_dir / name, fig, overwrite=overwrite))
-        finally:
-            plt.close(fig)
-    return written
+    )
+    return save_figures(r, out_dir, makers, overwrite=overwrite)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -92,16 +94,34 @@ def theta_vs_time(r: MissionResult):
     return fig
 
 
-def save_mission_plots(r: MissionResult, out_dir: Path, *, overwrite: bool = False) -> list[Path]:
-    """Write coverage_map.png, coverage_vs_time.png and theta.png; return the paths."""
+def save_figures(
+    r: MissionResult,
+    out_dir: Path,
+    makers: Sequence[tuple[str, Callable[[MissionResult], Any]]],
+    *,
+    overwrite: bool,
+) -> list[Path]:
+    """Draw each ``(file name, figure maker)`` of ``makers`` for ``r`` into ``out_dir``.
+
+    Each figure is written atomically and closed even when saving fails (a long
+    session must not pile up open figures); returns the written paths, in order.
+    """
     out_dir = Path(out_dir)
     written = []
-    for name, make in (
+    for name, make in makers:
+        fig = make(r)
+        try:
+            written.append(save_figure_atomic(out_dir / name, fig, overwrite=overwrite))
+        finally:
+            plt.close(fig)
+    return written
+
+
+def save_mission_plots(r: MissionResult, out_dir: Path, *, overwrite: bool = False) -> list[Path]:
+    """Write coverage_map.png, coverage_vs_time.png and theta.png; return the paths."""
+    makers = (
         ("coverage_map.png", coverage_map),
         ("coverage_vs_time.png", coverage_vs_time),
         ("theta.png", theta_vs_time),
-    ):
-        fig = make(r)
-        written.append(save_figure_atomic(out_dir / name, fig, overwrite=overwrite))
-        plt.close(fig)
-    return written
+    )
+    return save_figures(r, out_dir, makers, overwrite=overwrite)

@@ -21,6 +21,20 @@ from chaoswarm.core.files import ResultExistsError
 RERUN_MISSING = "--rerun needs rerun-sdk: pip install 'chaoswarm[viz]'"
 
 
+def add_visual_options(p: argparse.ArgumentParser, *, also: bool) -> None:
+    """``--animate [mp4|gif]`` and ``--rerun FILE.rrd``, for ``run`` (``also``) and ``replay``."""
+    animate = "also write replay.mp4 (default)" if also else "write RUN_DIR/replay.mp4 (default)"
+    write = "also write" if also else "write"
+    p.add_argument(
+        "--animate",
+        nargs="?",
+        const="mp4",
+        choices=("mp4", "gif"),
+        help=f"{animate} or replay.gif",
+    )
+    p.add_argument("--rerun", metavar="FILE.rrd", help=f"{write} a rerun recording (extra [viz])")
+
+
 def require_rerun() -> None:
     """Raise ChaoswarmError (exit 2) when rerun-sdk is not installed."""
     try:

@@ -58,7 +58,7 @@ import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -380,17 +380,9 @@ class RunReport:
         return [r for r in self.rows if r.get("status") == STATUS_FAILED]
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "n_tasks": self.n_tasks,
-            "n_skipped": self.n_skipped,
-            "n_run": self.n_run,
-            "n_ok": self.n_ok,
-            "n_failed": self.n_failed,
-            "elapsed_s": self.elapsed_s,
-            "executor": self.executor,
-            "workers": self.workers,
-            "failed": [{"key": r["key"], "error": r["error"]} for r in self.failed()],
-        }
+        """Every field but the rows, and the failed tasks' keys and errors."""
+        counts = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "rows"}
+        return counts | {"failed": [{"key": r["key"], "error": r["error"]} for r in self.failed()]}
 
 
 # ------------------------------------------------------------------------- run_tasks
@@ -475,6 +467,43 @@ def run_tasks(
         workers=workers,
         rows=rows,
     )
+
+
+@dataclass(frozen=True)
+class Execution:
+    """Where and how an evaluation's tasks run: the execution settings of :func:`run_tasks`.
+
+    The experiment and the GA (and any other evaluation) take these four from the CLI
+    and hand them on unchanged; this keeps that hand-over in one place.
+    """
+
+    jobs: int | None = None  #: local worker processes (see :func:`run_tasks`)
+    scheduler: str | None = None  #: Dask scheduler address, or None for local workers
+    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S  #: s without a worker
+    progress: bool = True  #: tqdm bar on stderr
+
+    def preflight(self) -> None:
+        """:func:`preflight` of these settings, before anything is written."""
+        preflight(jobs=self.jobs, scheduler=self.scheduler, timeout_s=self.scheduler_timeout_s)
+
+    def run(
+        self,
+        fn: Callable[[Any], Mapping[str, Any]],
+        tasks: Iterable[Task],
+        store: ResultStore,
+        desc: str = "",
+    ) -> RunReport:
+        """:func:`run_tasks` of ``fn`` over ``tasks`` into ``store`` with these settings."""
+        return run_tasks(
+            fn,
+            tasks,
+            store=store,
+            jobs=self.jobs,
+            scheduler=self.scheduler,
+            scheduler_timeout_s=self.scheduler_timeout_s,
+            progress=self.progress,
+            desc=desc,
+        )
 
 
 def _bar(total: int, initial: int, desc: str, progress: bool) -> Any:

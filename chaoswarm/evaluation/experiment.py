@@ -311,13 +311,14 @@ def run_experiment(
     A folder holding a different shape (fewer trials, other modes) is refused unless
     ``force``; more trials of the same experiment resume it.
     """
-    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, preflight, run_tasks
+    from chaoswarm.evaluation.executor import Execution, ResultStore, fingerprint_of
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
     if len(set(modes)) != len(modes):
         raise ScenarioError("--modes", [m.value for m in modes], "distinct modes")
-    preflight(jobs=jobs, scheduler=scheduler, timeout_s=scheduler_timeout_s)
+    execution = Execution(jobs, scheduler, scheduler_timeout_s, progress)
+    execution.preflight()
     plant = plant or scenario.mission.plant
     validate_draws(scenario, trial_seeds(scenario, trials))
     store = ResultStore(
@@ -330,16 +331,7 @@ def run_experiment(
         force=force,
     )
     tasks = _tasks(scenario, trials, modes, (plant,))
-    run = run_tasks(
-        run_trial,
-        tasks,
-        store=store,
-        jobs=jobs,
-        scheduler=scheduler,
-        scheduler_timeout_s=scheduler_timeout_s,
-        progress=progress,
-        desc=f"{scenario.name} trials",
-    )
+    run = execution.run(run_trial, tasks, store, desc=f"{scenario.name} trials")
     rows = _with_task_fields(run.rows, tasks)
     rep = summarise(
         rows,

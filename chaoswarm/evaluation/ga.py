@@ -225,10 +225,11 @@ def optimize_recipe(
     ``jobs``, ``scheduler`` and the scenario's own draw are checked before ``store_dir``
     is written.
     """
-    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, preflight, run_tasks
+    from chaoswarm.evaluation.executor import Execution, ResultStore, fingerprint_of
     from chaoswarm.evaluation.experiment import validate_draws
 
-    preflight(jobs=jobs, scheduler=scheduler, timeout_s=scheduler_timeout_s)
+    execution = Execution(jobs, scheduler, scheduler_timeout_s, progress)
+    execution.preflight()
     validate_draws(scenario, [scenario.seed])
     rng = rng_for(scenario.seed, Stream.GA)
     store = ResultStore(
@@ -242,16 +243,7 @@ def optimize_recipe(
     best_f = math.inf
     for gen in range(cfg.generations):
         tasks = [EvalTask(gen, k, scenario, genes, cfg) for k, genes in enumerate(pop)]
-        report = run_tasks(
-            evaluate,
-            tasks,
-            store=store,
-            jobs=jobs,
-            scheduler=scheduler,
-            scheduler_timeout_s=scheduler_timeout_s,
-            progress=progress,
-            desc=f"gen {gen}",
-        )
+        report = execution.run(evaluate, tasks, store, desc=f"gen {gen}")
         fit = np.array([r["fitness"] if r.get("status") == "ok" else math.inf for r in report.rows])
         k = int(np.argmin(fit))
         if fit[k] < best_f:

@@ -6,20 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from chaoswarm.app.replay_cmd import check_targets, visuals
+from chaoswarm.app.replay_cmd import add_visual_options, check_targets, visuals
 from chaoswarm.core.errors import ChaoswarmError
 
 
 def add_replay(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir", help="a folder written by chaoswarm run (with series.npz)")
-    p.add_argument(
-        "--animate",
-        nargs="?",
-        const="mp4",
-        choices=("mp4", "gif"),
-        help="write RUN_DIR/replay.mp4 (default) or replay.gif",
-    )
-    p.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording (extra [viz])")
+    add_visual_options(p, also=False)
     p.add_argument("--force", action="store_true", help="overwrite an existing replay file")
 
 

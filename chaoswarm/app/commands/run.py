@@ -9,6 +9,7 @@ from pathlib import Path
 
 from chaoswarm.app.options import enum_value, nonneg_int, show_progress
 from chaoswarm.app.outdir import check_default_parent, check_out, default_out, refuse_finished
+from chaoswarm.app.replay_cmd import add_visual_options
 
 
 def add_run(p: argparse.ArgumentParser) -> None:
@@ -21,14 +22,7 @@ def add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="overwrite a finished result in --out")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--animate",
-        nargs="?",
-        const="mp4",
-        choices=("mp4", "gif"),
-        help="also write replay.mp4 (default) or replay.gif",
-    )
-    p.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording (extra [viz])")
+    add_visual_options(p, also=True)
 
 
 def _print_summary(result, out: Path, seed: int, written: list[str], *, as_json: bool) -> None:
