@@ -23,6 +23,7 @@ import pytest
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.files import csv_text
 from chaoswarm.evaluation.executor import (
+    Execution,
     ExecutorError,
     ResultStore,
     StoreMismatchError,
@@ -467,3 +468,20 @@ if __name__ == "__main__":  # the child of test_sigkill_mid_run_then_resume
         jobs=1,
         progress=False,
     )
+
+
+def test_execution_runs_as_run_tasks_with_its_settings(tmp_path: Path) -> None:
+    """Execution.run is run_tasks with the four settings: the same rows, in-process."""
+    tasks = make_tasks(6, sleep_s=0.0, fail=3)
+    _, direct, want = run(tmp_path, "direct", tasks, jobs=1)
+    ex = Execution(jobs=1, progress=False)
+    ex.preflight()
+    store = ResultStore(tmp_path / "bundled", FP)
+    report = ex.run(toy_fn, tasks, store, desc="toy")
+    assert table(store) == want
+    assert (report.n_ok, report.n_failed, report.executor) == (5, 1, direct.executor)
+    assert report.to_json()["failed"] == [
+        {"key": tasks[3].key, "error": direct.failed()[0]["error"]}
+    ]
+    with pytest.raises(ScenarioError):
+        Execution(jobs=0).preflight()

@@ -11,7 +11,7 @@ import pytest
 import sim3d.gnss as gnss_mod
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import Stream, rng_for
-from sim3d.gnss import CEP_PER_SIGMA, GnssFix, GnssParams, GnssReceiver, preset
+from sim3d.gnss import CEP_PER_SIGMA, GnssFix, GnssParams, GnssReceiver, TruthHistory, preset
 
 STEP_S = 0.01  # the loop pushing truth, 100 Hz
 
@@ -256,3 +256,15 @@ def test_params_to_json() -> None:
     assert preset("perfect").to_json()["rate_hz"] is None
     assert preset("perfect").to_json()["bias_tau_s"] is None  # inf is not JSON
     assert preset("consumer").to_json()["rate_hz"] == 5.0
+
+
+def test_truth_history_interpolates_holds_and_forgets() -> None:
+    """Linear between pushes, held beyond both ends, older than keep_s dropped (2 kept)."""
+    h = TruthHistory(keep_s=1.0)
+    for t in (0.0, 1.0, 2.0):
+        h.push(t, np.full((2, 3), 10.0 * t), np.full((2, 3), -t))
+    assert list(h.t) == [1.0, 2.0]  # t = 0 is more than 1 s behind the newest
+    pos, vel = h.at(1.25)
+    np.testing.assert_allclose(pos, 12.5)
+    np.testing.assert_allclose(vel, -1.25)
+    assert h.at(0.5)[0][0, 0] == 10.0 and h.at(9.0)[0][0, 0] == 20.0

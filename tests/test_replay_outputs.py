@@ -216,3 +216,34 @@ def test_origin_lat_lon_puts_a_metric_run_on_the_map(tmp_path: Path) -> None:
         assert np.all((lon >= 151.21) & (lon < 151.22)) and np.all(
             (lat >= -33.86) & (lat < -33.855)
         )
+
+
+def test_plant_wrapper_delegates_every_plant_member() -> None:
+    """PlantWrapper answers each Plant property and method with the inner plant's own."""
+    from types import SimpleNamespace
+
+    from chaoswarm.mission.replay import PlantWrapper, RecordingPlant
+
+    calls: list[str] = []
+
+    def method(name: str):
+        return lambda *a: calls.append(name) or (name, a)
+
+    inner = SimpleNamespace(
+        name="toy",
+        n_drones=3,
+        observes_truth=True,
+        nav_sigma_m=0.5,
+        **{m: method(m) for m in ("observe", "step", "truth", "drain_events")},
+        **{m: method(m) for m in ("extra_metrics", "series", "close")},
+    )
+    w = PlantWrapper(inner)
+    assert (w.name, w.n_drones, w.observes_truth, w.nav_sigma_m) == ("toy", 3, True, 0.5)
+    assert w.step("cmds", 0.25) == ("step", ("cmds", 0.25))
+    for m in ("observe", "truth", "drain_events", "extra_metrics", "series", "close"):
+        getattr(w, m)()
+    assert calls == ["step", "observe", "truth", "drain_events", "extra_metrics", "series", "close"]
+    rec = RecordingPlant(inner)
+    rec.step("a", 0.1)
+    rec.step("b", 0.2)
+    assert rec.log == [("a", 0.1), ("b", 0.2)] and rec.truth() == ("truth", ())

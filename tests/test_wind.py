@@ -337,3 +337,24 @@ def test_sheared_constant_wind_keeps_direction(speed: float, from_deg: float, h:
     # Same direction as the mean, speed scaled by (h/10)^(1/7).
     assert np.linalg.norm(v) == pytest.approx(speed * (h / 10.0) ** (1 / 7), abs=1e-9)
     assert float(v @ base.mean_mps) >= -1e-12
+
+
+@pytest.mark.parametrize(
+    ("kw", "key", "allowed"),
+    [
+        ({"airspeed_mps": 0.0}, "wind.airspeed_mps", "a number > 0"),
+        ({"dt_s": math.nan}, "wind.dt_s", "a number > 0"),
+        ({"exponent": -0.1}, "wind.shear_exponent", "a number >= 0"),
+        ({"min_height_m": math.inf}, "wind.shear_min_height_m", "a number > 0"),
+    ],
+)
+def test_wind_models_name_the_bad_number(kw: dict, key: str, allowed: str) -> None:
+    """A zero, negative, NaN or infinite value is refused with its key and the bound."""
+    with pytest.raises(ScenarioError) as e:
+        if "airspeed_mps" in kw or "dt_s" in kw:
+            args = {"altitude_m": 20.0, "airspeed_mps": 5.0, "dt_s": 0.1} | kw
+            DrydenWind(ConstantWind(1.0), rng=rng_for(0, Stream.WIND), **args)
+        else:
+            ShearedWind(ConstantWind(1.0), **kw)
+    assert (e.value.key, e.value.allowed) == (key, allowed)
+    assert ShearedWind(ConstantWind(1.0), exponent=0.0).exponent == 0.0  # 0 is allowed
