@@ -22,7 +22,12 @@ Model, per drone and rotor i (k rotors, ω_i rotor speed in rad/s):
 - thrust     T_i = k_f ω_i² · g_e,i    along body +z; g_e,i the ground-effect factor (or 1);
 - torque     τ = Σ r_i × (0, 0, T_i) + Σ (0, 0, −s_i k_m ω_i²)   (s_i = +1 CCW from above);
 - drag       F_w = −c_xy |v_a,h| v_a,h − c_z |v_a,z| v_a,z,  v_a = v − w (airspeed, world);
-- power      P = Σ k_m ω_i³ / η  (shaft power over powertrain efficiency), E += P dt.
+- rotor drag F_b,xy = −k_h (Σ ω_i) u_xy  (H-force, u = Rᵀ v_a the body-frame airspeed);
+- power      P = Σ max(0, κ T_i v_i + T_i u_z + P0_i (1 + μ_i²)) / η, E += P dt, with
+  v_i the momentum-theory induced velocity of rotor i from Glauert's relation on (u_xy, u_z)
+  (:func:`induced_velocity_ratio`), P0_i = (δ/8) ρ s π R² (ω_i R)³ the blade-profile power
+  and μ_i = |u_xy| / (ω_i R); the H-force work supplies the other 2 μ² of the profile
+  power's (1 + 3 μ²) (docs/physics.md).
 
 The state-dependent terms (drag, ground effect) and the divergence checks use a state read
 every ``aero_every`` physics steps (1 = every step, exact) and are held in the body frame in
@@ -47,6 +52,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from chaoswarm.core.airframes import AIR_DENSITY_KGPM3
 from chaoswarm.core.errors import ScenarioError
 
 from .world import World, p
@@ -62,6 +68,7 @@ __all__ = [
     "OutReason",
     "SwarmState",
     "ground_effect_factor",
+    "induced_velocity_ratio",
     "load_body",
     "yaw_from_quat",
 ]
@@ -191,6 +198,112 @@ def ground_effect_factor(
     return 1.0 / (1.0 - (r / (4.0 * z)) ** 2)
 
 
+#: Leishman's empirical fit of the measured axial-descent induced velocity in the vortex-ring
+#: and turbulent-wake states, v_i / v_h = κ + k1 x + k2 x² + k3 x³ + k4 x⁴ for
+#: −2 <= x = V_c / v_h <= 0 (Principles of Helicopter Aerodynamics, 2nd ed., §2.14.4):
+#: (κ, k1, k2, k3, k4). Divided by κ here, since κ is applied to the power separately.
+VRS_FIT = (1.15, -1.125, -1.372, -1.718, -0.655)
+
+
+@njit(cache=True)
+def _glauert_ratio(a: float, c: float) -> float:  # pragma: no cover - compiled
+    """Root x > 0 of x² (a² + (c + x)²) = 1 for c >= 0 (Newton from the right: the left
+    side is convex and increasing there, and x0 = min(1, 1/sqrt(a² + c²)) is above the root)."""
+    r = math.sqrt(a * a + c * c)
+    x = 1.0 if r <= 1.0 else 1.0 / r
+    for _ in range(50):
+        s = c + x
+        g = x * x * (a * a + s * s) - 1.0
+        dg = 2.0 * x * (a * a + s * s) + 2.0 * x * x * s
+        dx = g / dg
+        x -= dx
+        if abs(dx) <= 1e-12 * x:
+            break
+    return x
+
+
+@njit(cache=True)
+def induced_velocity_ratio(a: float, c: float) -> float:  # pragma: no cover - compiled
+    """Induced velocity over its hover value, v_i / v_h, of a rotor in oblique flow.
+
+    Parameters
+    ----------
+    a
+        In-plane airspeed over v_h, |u_xy| / v_h, >= 0.
+    c
+        Axial airspeed over v_h, u_z / v_h (> 0 climb: air enters the disc from above).
+
+    Notes
+    -----
+    c >= 0: Glauert's momentum relation v_i = v_h² / sqrt(u_xy² + (u_z + v_i)²), exact.
+    c < 0 (descent), where momentum theory has no valid solution between c = −2 and 0: the
+    axial value from Leishman's empirical fit (:data:`VRS_FIT`, /κ) for −2 <= c < 0 and
+    the windmill-brake momentum branch −c/2 − sqrt(c²/4 − 1) below −2, times the level
+    forward-flight reduction x(a, 0) (a separable approximation, docs/physics.md).
+    """
+    if c >= 0.0:
+        return _glauert_ratio(a, c)
+    if c >= -2.0:
+        k0, k1, k2, k3, k4 = VRS_FIT
+        axial = (k0 + c * (k1 + c * (k2 + c * (k3 + c * k4)))) / k0
+    else:
+        axial = -0.5 * c - math.sqrt(0.25 * c * c - 1.0)
+    return axial * _glauert_ratio(a, 0.0)
+
+
+@njit(cache=True)
+def _inflow_kernel(
+    x: NDArray[np.float64],
+    wind: NDArray[np.float64],
+    rot9: NDArray[np.float64],
+    w: NDArray[np.float64],
+    kf: NDArray[np.float64],
+    vh_per_w: NDArray[np.float64],
+    p0_per_w3: NDArray[np.float64],
+    inv_r2: NDArray[np.float64],
+    kappa_over_eta: NDArray[np.float64],
+    inv_eta: NDArray[np.float64],
+    neg_kh: NDArray[np.float64],
+    aero6: NDArray[np.float64],
+    pa: NDArray[np.float64],
+    pb: NDArray[np.float64],
+    pc: NDArray[np.float64],
+) -> None:  # pragma: no cover - compiled
+    """Rotor inflow at an aerodynamic refresh: the H-force and the held power coefficients.
+
+    With u = Rᵀ (v − wind) the body-frame airspeed of drone i (state rows ``x`` (n, 13),
+    ``wind`` (n, 3), ``rot9`` (n, 9)) and ω the rotor speeds ``w`` (n, k): adds the rotor
+    drag −k_h (Σ ω) u_xy to ``aero6[:, :2]`` (``neg_kh`` (n,) = −k_h, 0 when out) and
+    writes, per rotor, the electric power P = ((a ω + b) ω + c) ω (clipped at 0 by the
+    block) as a = (κ kf x v_h/ω + P0/ω³)/η, b = kf u_z / η, c = (P0/ω³) u_xy² / (R² η),
+    with x = :func:`induced_velocity_ratio` at the current ω (held over the block).
+    """
+    n, k = w.shape
+    for i in range(n):
+        a0 = x[i, 7] - wind[i, 0]
+        a1 = x[i, 8] - wind[i, 1]
+        a2 = x[i, 9] - wind[i, 2]
+        u0 = a0 * rot9[i, 0] + a1 * rot9[i, 3] + a2 * rot9[i, 6]
+        u1 = a0 * rot9[i, 1] + a1 * rot9[i, 4] + a2 * rot9[i, 7]
+        uz = a0 * rot9[i, 2] + a1 * rot9[i, 5] + a2 * rot9[i, 8]
+        uxy2 = u0 * u0 + u1 * u1
+        uxy = math.sqrt(uxy2)
+        wsum = 0.0
+        for r in range(k):
+            wr = w[i, r]
+            wsum += wr
+            vh = vh_per_w[i, r] * wr
+            ratio = 1.0
+            if vh > 1e-9:
+                ratio = induced_velocity_ratio(uxy / vh, uz / vh)
+            p0 = p0_per_w3[i, r]
+            pa[i, r] = kappa_over_eta[i] * kf[i, r] * ratio * vh_per_w[i, r] + p0 * inv_eta[i]
+            pb[i, r] = kf[i, r] * uz * inv_eta[i]
+            pc[i, r] = p0 * uxy2 * inv_r2[i] * inv_eta[i]
+        aero6[i, 0] += neg_kh[i] * wsum * u0
+        aero6[i, 1] += neg_kh[i] * wsum * u1
+
+
 # -- compiled kernels --------------------------------------------------------------------
 # Why compiled: for 3 to 30 drones the per-tick numpy work of the swarm is some 40 small
 # calls at about a microsecond each (numpy's per-call overhead, not arithmetic). Each of
@@ -296,7 +409,9 @@ def _block_kernel(
     lag_pow: NDArray[np.float64],
     wrench_per_w2: NDArray[np.float64],
     aero6: NDArray[np.float64],
-    km_over_eta: NDArray[np.float64],
+    pa: NDArray[np.float64],
+    pb: NDArray[np.float64],
+    pc: NDArray[np.float64],
     wh_per_w_step: float,
     energy_wh: NDArray[np.float64],
     battery_wh: NDArray[np.float64],
@@ -309,11 +424,12 @@ def _block_kernel(
 
     Inputs: ``cmd``, ``w0`` (n, k) command and current rotor speeds (rad/s, finite),
     ``wmin``/``wmax`` (n, k) clip range, ``lag_pow`` (m, n) e^{−j dt/τ} for j = 1..m,
-    ``wrench_per_w2`` (n, k, 6), ``aero6`` (n, 6) held [F_aero, 0, 0, 0], ``km_over_eta``
-    (n, k), ``energy_wh`` and ``battery_wh`` (n,). Per step j and drone i, rotor r:
+    ``wrench_per_w2`` (n, k, 6), ``aero6`` (n, 6) held [F_aero, 0, 0, 0], ``pa``, ``pb``,
+    ``pc`` (n, k) the held power coefficients of :func:`_inflow_kernel`, ``energy_wh`` and
+    ``battery_wh`` (n,). Per step j and drone i, rotor r:
     ω_c = min(max(cmd, ω_min), ω_max), ω = (ω_0 − ω_c) λ^j + ω_c, and, summed over r in
     order from 0.0: ``wrench[j, i]`` (m, n, 6) = Σ ω² W_r + aero6, ``power_w[j, i]`` (m, n)
-    = Σ ω·ω·ω k_m/η; ``e_wh[j, i]`` (m, n) = E + Σ_{l<=j} P_l dt (step order);
+    = Σ max(((a ω + b) ω + c) ω, 0) (no regeneration); ``e_wh[j, i]`` (m, n) = E + Σ_{l<=j} P_l dt (step order);
     ``w_end`` (n, k) = ω at the last step. Returns whether any ``e_wh[-1] >= battery_wh``.
     """
     m = lag_pow.shape[0]
@@ -341,7 +457,7 @@ def _block_kernel(
                 f3 += w2 * wrench_per_w2[i, r, 3]
                 f4 += w2 * wrench_per_w2[i, r, 4]
                 f5 += w2 * wrench_per_w2[i, r, 5]
-                pw += w2 * w * km_over_eta[i, r]
+                pw += max(((pa[i, r] * w + pb[i, r]) * w + pc[i, r]) * w, 0.0)
                 if j == m - 1:
                     w_end[i, r] = w
             wrench[j, i, 0] = f0 + aero6[i, 0]
@@ -399,6 +515,8 @@ class _Rotors:
         eta = np.zeros((n, 1))
         self.radius_m = np.zeros((n, 1))
         c_xy, c_z = np.zeros(n), np.zeros(n)
+        kappa, kh, p0w3 = np.zeros(n), np.zeros(n), np.zeros((n, k))
+        rho = AIR_DENSITY_KGPM3
         for i, af in enumerate(afs):
             m = af.n_rotors
             self.mask[i, :m] = True
@@ -413,7 +531,26 @@ class _Rotors:
             self.radius_m[i, 0] = af.rotor_radius_m
             c_xy[i] = af.drag_coeff_xy_n_per_mps2
             c_z[i] = af.drag_coeff_z_n_per_mps2
-        self.km_over_eta_s = km / eta  # electrical power per ω³, W/(rad/s)³
+            kappa[i] = 1.0 + af.induced_power_factor
+            kh[i] = af.rotor_drag_coeff_kg_per_rad
+            # P0 / ω³ = (δ/8) ρ s π R² R³ (Zeng et al. 2019, per rotor)
+            r5 = af.rotor_radius_m**5
+            p0w3[i, :m] = af.profile_drag_coeff / 8.0 * rho * af.blade_solidity * math.pi * r5
+        # Rotor aerodynamics (see _inflow_kernel): v_h = sqrt(T / (2 ρ π R²)) = c ω with
+        # T = kf ω² (no ground effect in the power), and the held power coefficients.
+        self.kf = kf
+        self.vh_per_w = np.sqrt(kf / (2.0 * rho * math.pi * self.radius_m**2))
+        self.p0_per_w3 = p0w3
+        self.inv_r2 = 1.0 / self.radius_m[:, 0] ** 2
+        self.inv_eta = 1.0 / eta[:, 0]
+        self.kappa_over_eta = kappa * self.inv_eta
+        self.neg_kh = -kh  # (n,); zeroed when out
+        # Still air: x = 1, u = 0 (hover): P = (κ kf v_h/ω + P0/ω³) ω³ / η.
+        self.pa = np.ascontiguousarray(
+            (self.kappa_over_eta[:, None] * kf * self.vh_per_w) + p0w3 * self.inv_eta[:, None]
+        )
+        self.pb = np.zeros((n, k))
+        self.pc = np.zeros((n, k))
         self.wh_per_w_step = dt / 3600.0  # energy of one step at 1 W, Wh
         self.neg_drag_c = -np.stack([c_xy, c_xy, c_z], axis=1)  # (n, 3); rows zeroed when out
         # Wrench per ω² (before ground effect): columns Fx Fy Fz τx τy τz, (n, k, 6).
@@ -451,6 +588,7 @@ class _Rotors:
         self.wmin[i] = 0.0
         self.wmax[i] = 0.0
         self.neg_drag_c[i] = 0.0
+        self.neg_kh[i] = 0.0
 
 
 class _StateCache:
@@ -864,7 +1002,7 @@ class MultirotorSwarm:
         # then (rarely) the energy is updated and checked on every step.
         check_battery = _block_kernel(
             cmd, self._w, r.wmin, r.wmax, r.lag_powers(m), r.wrench_per_w2, self._s.aero6,
-            r.km_over_eta_s, r.wh_per_w_step, self._energy_wh, self.battery_wh,
+            r.pa, r.pb, r.pc, r.wh_per_w_step, self._energy_wh, self.battery_wh,
             wrench, power, e, w_end,
         )  # fmt: skip
         cid = self._cid
@@ -937,8 +1075,15 @@ class MultirotorSwarm:
             for i, reason, detail in s.divergence(alive, self.limits):
                 self._take_out(i, reason, detail)
             flags = _aero_kernel(*args, self._speed_sq_screen, False, s.aero6)
+        r = self._rotors
+        _inflow_kernel(
+            s.x, wind, s.rot9, self._w, r.kf, r.vh_per_w, r.p0_per_w3, r.inv_r2,
+            r.kappa_over_eta, r.inv_eta, r.neg_kh, s.aero6, r.pa, r.pb, r.pc,
+        )  # fmt: skip
         # A NaN wind must not reach PyBullet: the held force is cleaned first.
         if flags == 2:
+            for c in (r.pa, r.pb, r.pc):
+                np.nan_to_num(c, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             aero = s.aero_body
             bad = np.flatnonzero(~np.isfinite(aero).all(axis=1) & alive)
             details = [(int(i), f"aerodynamic force {aero[i]}") for i in bad]

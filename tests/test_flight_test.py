@@ -27,6 +27,7 @@ from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, EstimatedS
 from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
+from chaoswarm.plants.energy import PowerModel
 from sim3d.commands import airframe_command, flight_test_command
 from sim3d.flight_test import FlightTestResult, designed_gains, flight_test, step_metrics
 from sim3d.multirotor import MultirotorSwarm, OutReason
@@ -108,8 +109,12 @@ def test_velocity_loop_converges_in_a_10_mps_wind(windy: FlightTestResult) -> No
     assert r.hover_alt_rms_m < 0.1
     assert r.velocity_ground_speed_error_mps < 0.2
     assert r.wind_estimate_error_mps < 0.5
-    # Holding station against the wind costs power: drag must be balanced by tilting.
-    assert r.hover_power_w > r.hover_power_model_w
+    # Holding station in a 10 m/s wind is flying at 10 m/s airspeed: translational lift
+    # makes it cheaper than hover (the drag, balanced by tilting, costs less than the
+    # induced power saved), and it costs what the grid's forward-flight model says.
+    assert r.hover_power_w < r.hover_power_model_w
+    model_w = float(PowerModel.from_airframe(load_airframe("matrice300")).power_w(10.0))
+    assert r.hover_power_w == pytest.approx(model_w, rel=0.1)
 
 
 def test_design_margins_hold_for_every_airframe() -> None:

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, load_airframe
 from sim3d.multirotor import MultirotorSwarm, OutReason
 from sim3d.world import World
 
@@ -38,16 +38,21 @@ def test_block_energy_is_the_hand_summed_closed_form_lag_bit_for_bit() -> None:
         s.step(cmd, None, 5)
         energy, power, omega = s.energy_wh[0], s.power_w[0], s.rotor_speed_radps[0]
     lag = math.exp(-w.dt_s / af.motor_tau_s)
-    kme = af.km_nm_per_radps2 / af.powertrain_efficiency
+    # Still air, at rest: P_i = (κ kf v_h/ω + (δ/8) ρ s π R⁵) ω³ / η per rotor (x = 1).
+    rho, r = AIR_DENSITY_KGPM3, af.rotor_radius_m
+    vh_per_w = math.sqrt(af.kf_n_per_radps2 / (2.0 * rho * math.pi * r**2))
+    p0 = af.profile_drag_coeff / 8.0 * rho * af.blade_solidity * math.pi * r**5
+    kme = (1.0 + af.induced_power_factor) * af.kf_n_per_radps2 * vh_per_w + p0
+    kme /= af.powertrain_efficiency
     e_ref = 0.0
     for j in range(1, 6):
         om = [(w0 - c) * lag ** float(j) + c for c in cmd[0]]
         p_ref = 0.0
-        for x in om:  # numpy adds a short rotor axis in order
+        for x in om:  # a short rotor axis, in order
             p_ref += x * x * x * kme
         e_ref += p_ref * (w.dt_s / 3600.0)
-    assert energy == e_ref  # exact: same operations in the same order
-    assert power == p_ref
+    assert energy == pytest.approx(e_ref, rel=1e-13)  # the same sum, in step order
+    assert power == pytest.approx(p_ref, rel=1e-13)
     np.testing.assert_array_equal(omega, om)
     assert energy == pytest.approx(5 * w.dt_s / 3600.0 * kme * 4 * w0**3, rel=0.05)
 

@@ -69,7 +69,7 @@ def drag_numpy(vel, wind, neg_drag_c, rot):
     return np.matmul(coef[:, None, :], rot)[:, 0, :]
 
 
-def block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, kme, wh, energy, battery, m):
+def block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, pabc, wh, energy, battery, m):
     """The replaced numpy block: lag, wrench, power, energy of m held steps."""
     n, k = cmd.shape
     lag_pow = lag[None, :, None] ** np.arange(1, m + 1, dtype=np.float64)[:, None, None]
@@ -78,7 +78,8 @@ def block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, kme, wh, energy, battery,
     w += wc
     w2 = w * w
     wrench = np.matmul(w2.transpose(1, 0, 2), wpw2).transpose(1, 0, 2) + aero6
-    power = (w2 * w * kme).sum(axis=2)
+    pa, pb, pc = pabc
+    power = np.maximum(((pa * w + pb) * w + pc) * w, 0.0).sum(axis=2)
     e = power * wh
     e[0] += energy
     np.add.accumulate(e, axis=0, out=e)
@@ -237,6 +238,10 @@ def test_block_kernel_equals_the_numpy_block(seed: int, n: int, m: int) -> None:
     aero6[:, :3] = rng.normal(0.0, 2.0, (n, 3))
     aero6[out] = 0.0
     kme = np.where(pad, 0.0, rng.uniform(1e-8, 1e-6, (n, 1)))
+    # b (climb) of either sign, so that some rotors windmill (clipped at 0), c >= 0
+    kb = np.where(pad, 0.0, rng.uniform(-1e-3, 1e-3, (n, 1)))
+    kc = np.where(pad, 0.0, rng.uniform(0.0, 1e-2, (n, 1)))
+    pabc = (kme, kb, kc)
     wh = 1.0 / 240.0 / 3600.0
     energy = rng.uniform(0.0, 50.0, n)
     battery = energy + rng.uniform(-0.01, 0.02, n)
@@ -244,9 +249,10 @@ def test_block_kernel_equals_the_numpy_block(seed: int, n: int, m: int) -> None:
     w_end = np.empty((n, k))
     lag_pow = lag[None, :] ** np.arange(1, m + 1, dtype=np.float64)[:, None]
     empty = _block_kernel(
-        cmd, w0, wmin, wmax, lag_pow, wpw2, aero6, kme, wh, energy, battery, wrench, power, e, w_end
-    )
-    ref = block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, kme, wh, energy, battery, m)
+        cmd, w0, wmin, wmax, lag_pow, wpw2, aero6, *pabc, wh, energy, battery, wrench, power, e,
+        w_end,
+    )  # fmt: skip
+    ref = block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, pabc, wh, energy, battery, m)
     np.testing.assert_array_equal(w_end, ref[3])  # same operations, same order
     w2max = (np.maximum(wmax, w0) ** 2).max(axis=1)[None, :, None]
     _assert_within(wrench, ref[0], 1e-15 * w2max * 6 * 1e-5 * 8)
@@ -274,7 +280,7 @@ def test_block_energy_is_the_step_ordered_sum_bit_for_bit() -> None:
     )
     _block_kernel(
         cmd, w0, np.zeros((1, 4)), np.full((1, 4), 1e4), lag_pow, np.zeros((1, 4, 6)),
-        np.zeros((1, 6)), np.full((1, 4), kme), wh, np.array([1.25]), np.array([1e9]),
+        np.zeros((1, 6)), np.full((1, 4), kme), np.zeros((1, 4)), np.zeros((1, 4)), wh, np.array([1.25]), np.array([1e9]),
         wrench, power, e, w_end,
     )  # fmt: skip
     e_ref = 1.25
@@ -282,7 +288,7 @@ def test_block_energy_is_the_step_ordered_sum_bit_for_bit() -> None:
         p_ref = 0.0
         for c, a in zip(cmd[0], w0[0], strict=True):
             w = (a - c) * lag_pow[j, 0] + c
-            p_ref += w * w * w * kme
+            p_ref += max(((kme * w + 0.0) * w + 0.0) * w, 0.0)
         e_ref += p_ref * wh
         assert power[j, 0] == p_ref and e[j, 0] == e_ref
 

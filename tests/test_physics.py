@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.cascade import quat_xyzw_to_rotmat
-from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
+from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, G_MPS2, available_airframes, load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
 from sim3d.multirotor import (
@@ -105,9 +105,17 @@ def test_open_loop_hover_thrust_is_weight_and_the_drone_stays(model: str) -> Non
         pos, vel, _quat, omega = s.state()
         assert abs(pos[0, 2] - 10.0) < 1e-6 and np.abs(vel).max() < 1e-6
         assert np.abs(omega).max() < 1e-9
-        # P = k km ω_h³ / η, integrated over 1 s.
-        p_w = af.n_rotors * af.km_nm_per_radps2 * af.hover_rotor_speed_radps**3
+        # Momentum theory in hover: P = [κ W v_h + n (δ/8) ρ s π R² (ω_h R)³] / η with
+        # v_h = sqrt(W / (2 ρ n π R²)), integrated over 1 s.
+        rho, r = AIR_DENSITY_KGPM3, af.rotor_radius_m
+        v_h = math.sqrt(af.weight_n / (2.0 * rho * af.n_rotors * math.pi * r**2))
+        p_profile = af.profile_drag_coeff / 8.0 * rho * af.blade_solidity * math.pi * r**2
+        p_profile *= af.n_rotors * (af.hover_rotor_speed_radps * r) ** 3
+        p_w = (1.0 + af.induced_power_factor) * af.weight_n * v_h + p_profile
         p_w /= af.powertrain_efficiency
+        # δ was fitted so that this equals the URDF's k km ω_h³ (to its rounding)
+        km_power = af.n_rotors * af.km_nm_per_radps2 * af.hover_rotor_speed_radps**3
+        assert p_w * af.powertrain_efficiency == pytest.approx(km_power, rel=1e-3)
         assert s.power_w[0] == pytest.approx(p_w, rel=1e-9)
         assert s.energy_wh[0] == pytest.approx(p_w / 3600.0, rel=1e-9)
 
@@ -163,7 +171,8 @@ def test_yaw_and_roll_torques_have_the_documented_signs() -> None:
 # -- aerodynamics ------------------------------------------------------------------------
 @pytest.mark.parametrize("aero_every", [1, 5])
 def test_drag_on_airspeed_pushes_a_hovering_drone_downwind(aero_every: int) -> None:
-    """Still drone in a 10 m/s wind toward +x: F = c_xy |v_a| v_a with v_a = −10 x̂, so +x."""
+    """Still drone in a 10 m/s wind toward +x: F = c_xy |v_a| v_a + n k_h ω_h |v_a| (body
+    drag and the rotors' H-force) with v_a = −10 x̂, so +x."""
     af = load_airframe("matrice300")
     wind = np.array([[10.0, 0.0, 0.0]])
     with World() as w:
@@ -172,11 +181,13 @@ def test_drag_on_airspeed_pushes_a_hovering_drone_downwind(aero_every: int) -> N
         for _ in range(steps):
             s.step(hover_cmd(s), wind)
         vel = s.state().vel_mps[0]
-        # Hand integration of m dv/dt = c (10 − v)² at the same step (semi-implicit Euler).
+        # Hand integration of m dv/dt = c (10 − v)² + n k_h ω_h (10 − v) at the same step
+        # (semi-implicit Euler).
         v, dt = 0.0, w.dt_s
+        kh_total = af.n_rotors * af.rotor_drag_coeff_kg_per_rad * af.hover_rotor_speed_radps
         for k in range(steps):
             if k % aero_every == 0:
-                f = af.drag_coeff_xy_n_per_mps2 * (10.0 - v) ** 2
+                f = af.drag_coeff_xy_n_per_mps2 * (10.0 - v) ** 2 + kh_total * (10.0 - v)
             v += f / af.mass_kg * dt
         assert vel[0] > 0 and vel[0] == pytest.approx(v, rel=2e-3)
         assert abs(vel[1]) < 1e-9

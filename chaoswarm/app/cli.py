@@ -90,6 +90,12 @@ COMMANDS: tuple[Command, ...] = (
         physics.handle_flight_test,
     ),
     Command(
+        "power-curve",
+        "electric power against airspeed: PyBullet flown vs the grid model",
+        physics.add_power_curve,
+        physics.handle_power_curve,
+    ),
+    Command(
         "replay",
         "render a saved run again: --animate (mp4/gif) and/or --rerun FILE.rrd",
         replay.add_replay,

@@ -79,6 +79,9 @@ class Airframe:
     profile_drag_coeff: float  #: δ of Zeng et al. 2019
     induced_power_factor: float  #: k of Zeng et al. 2019
     fuselage_drag_ratio: float  #: d0 of Zeng et al. 2019
+    #: H-force (rotor drag) per rotor H = k_h ω u_xy, N per (rad/s · m/s) = kg/rad. Default
+    #: the blade-element value (σ δ / 4) ρ π R² R (docs/airframes.md, docs/physics.md).
+    rotor_drag_coeff_kg_per_rad: float = 0.0
 
     @property
     def n_rotors(self) -> int:
@@ -107,8 +110,16 @@ class Airframe:
 
     @property
     def hover_shaft_power_w(self) -> float:
-        """Mechanical hover power k km ω_h³, watts."""
-        return self.n_rotors * self.km_nm_per_radps2 * self.hover_rotor_speed_radps**3
+        """Mechanical hover power of the rotor model, W: κ W v_h + k P0(ω_h), with
+        v_h = sqrt(W / (2 ρ k π R²)) and P0 = (δ/8) ρ s π R² (ω_h R)³ (docs/physics.md).
+
+        δ is fitted so that this equals the propeller-coefficient value k km ω_h³ to the
+        rounding of the URDF (docs/airframes.md)."""
+        rho, r = AIR_DENSITY_KGPM3, self.rotor_radius_m
+        v_h = math.sqrt(self.weight_n / (2.0 * rho * self.disc_area_m2))
+        p0 = self.profile_drag_coeff / 8.0 * rho * self.blade_solidity * math.pi * r**2
+        p0 *= (self.hover_rotor_speed_radps * r) ** 3
+        return (1.0 + self.induced_power_factor) * self.weight_n * v_h + self.n_rotors * p0
 
 
 def inertia_from_geometry(
@@ -235,6 +246,7 @@ def parse_airframe(path: Path | str) -> Airframe:
         profile_drag_coeff=v["profile_drag_coeff"],
         induced_power_factor=v["induced_power_factor"],
         fuselage_drag_ratio=v["fuselage_drag_ratio"],
+        rotor_drag_coeff_kg_per_rad=_rotor_drag(af, v, file),
     )
     if frame.hover_rotor_speed_radps >= frame.max_rotor_speed_radps:
         raise ScenarioError(
@@ -264,6 +276,33 @@ def _params(af: ET.Element, file: str) -> dict[str, float]:
             file=file,
         )
     return v
+
+
+def rotor_drag_blade_element(
+    blade_solidity: float, profile_drag_coeff: float, rotor_radius_m: float
+) -> float:
+    """Blade-element H-force coefficient k_h = (σ δ / 4) ρ π R³, kg/rad (H = k_h ω u_xy).
+
+    The in-plane drag of the blade sections (Leishman, Principles of Helicopter
+    Aerodynamics, ch. 5) H = (σ C_d0 / 4) μ ρ A (Ω R)², linear in Ω and u = μ Ω R.
+    """
+    return (
+        blade_solidity * profile_drag_coeff / 4.0 * AIR_DENSITY_KGPM3 * math.pi * rotor_radius_m**3
+    )
+
+
+def _rotor_drag(af: ET.Element, v: dict[str, float], file: str) -> float:
+    """The optional ``rotor_drag_coeff_kg_per_rad`` (>= 0), default the blade-element value."""
+    key = "rotor_drag_coeff_kg_per_rad"
+    raw = {p.get("name"): p.get("value") for p in af.findall("param")}.get(key)
+    if raw is None:
+        return rotor_drag_blade_element(
+            v["blade_solidity"], v["profile_drag_coeff"], v["rotor_radius_m"]
+        )
+    x = _number(key, raw, file)
+    if x < 0.0:
+        raise ScenarioError(key, x, "a number >= 0", file=file)
+    return x
 
 
 def _number(key: str, raw: str | None, file: str) -> float:

@@ -75,6 +75,7 @@
     <param name="profile_drag_coeff" value="0.2315" source="derived: Zeng P0 + Pi at hover equals the shaft power n km w_h^3 (docs/airframes.md)"/>
     <param name="induced_power_factor" value="0.1" source="Zeng, Xu and Zhang 2019, Table I (k = 0.1)"/>
     <param name="fuselage_drag_ratio" value="4.202" source="derived: d0 = 2 drag_coeff_xy / (rho s A), same parasite drag as the body drag"/>
+    <param name="rotor_drag_coeff_kg_per_rad" value="3.29e-07" source="derived: blade-element H-force k_h = (s delta / 4) rho pi R^3 (Leishman, PHA ch. 5); RotorPy 3.0.0 crazyflie_params k_d = 1.025e-06 kg/rad (Forster 2015 identification, includes blade flapping) is 3x larger, see docs/airframes.md"/>
     <rotor index="0" x_m="0.0325269" y_m="-0.0325269" z_m="0" spin="1"/>
     <rotor index="1" x_m="-0.0325269" y_m="0.0325269" z_m="0" spin="1"/>
     <rotor index="2" x_m="0.0325269" y_m="0.0325269" z_m="0" spin="-1"/>
