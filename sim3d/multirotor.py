@@ -200,7 +200,7 @@ def ground_effect_factor(
 
 #: Leishman's empirical fit of the measured axial-descent induced velocity in the vortex-ring
 #: and turbulent-wake states, v_i / v_h = κ + k1 x + k2 x² + k3 x³ + k4 x⁴ for
-#: −2 <= x = V_c / v_h <= 0 (Principles of Helicopter Aerodynamics, 2nd ed., §2.14.4):
+#: −2 <= x = V_c / v_h <= 0 (Principles of Helicopter Aerodynamics, 2nd ed., ch. 2):
 #: (κ, k1, k2, k3, k4). Divided by κ here, since κ is applied to the power separately.
 VRS_FIT = (1.15, -1.125, -1.372, -1.718, -0.655)
 

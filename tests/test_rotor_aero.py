@@ -106,3 +106,27 @@ def test_h_force_is_linear_in_rotor_speed_and_in_plane_airspeed() -> None:
     kh = af.rotor_drag_coeff_kg_per_rad
     assert h == pytest.approx(af.n_rotors * kh * af.hover_rotor_speed_radps * air, rel=1e-9)
     assert abs(s._s.aero_body[0, 1]) < 1e-12
+
+
+# -- step accuracy (issue #12 item 4) ----------------------------------------------------
+def _step_accuracy():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "step_accuracy.py"
+    spec = importlib.util.spec_from_file_location("step_accuracy", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_roll_and_climb_steps_match_the_rigid_body_solution_at_the_default_rate() -> None:
+    """Constant torque: p = α t exactly; φ = ½ α t² with semi-implicit Euler's error dt/t
+    (φ_n = ½ α dt² n (n + 1)), 1/48 at 240 Hz over 0.2 s. Climb within 0.5 % of the
+    quadratic-drag closed form."""
+    mod = _step_accuracy()
+    rate, rate_ref, phi, phi_ref = mod.roll_step(240)
+    assert rate == pytest.approx(rate_ref, rel=1e-12)
+    assert phi / phi_ref - 1.0 == pytest.approx(1.0 / 48.0, rel=1e-6)
+    dz, dz_ref = mod.climb_step(240)
+    assert dz == pytest.approx(dz_ref, rel=0.005)
