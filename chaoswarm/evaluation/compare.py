@@ -46,12 +46,15 @@ class CompareReport:
     per_plant: dict[str, ExperimentReport]
     delta: dict[str, dict[str, dict[str, Any]]]  #: mode -> metric -> {grid, physics, delta, p, a12}
     run: dict[str, Any]
+    energy_split: dict[str, Any] | None = None  #: :func:`energy_split`, when asked for
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {p: self.per_plant[p].per_mode for p in self.per_plant}
         out["delta"] = self.delta
         out["trials"] = self.trials
         out["scenario"] = self.scenario
+        if self.energy_split is not None:
+            out["energy_split"] = self.energy_split
         out["physics_extra"] = {
             m: {k: v for k, v in self._physics_means(m).items()} for m in self.modes
         }
@@ -101,10 +104,13 @@ def run_compare(
     progress: bool = False,
     plots: bool = True,
     force: bool = False,
+    energy_split_trials: int = 0,
 ) -> CompareReport:
     """Run (or resume) the grid-vs-physics comparison in ``out_dir``.
 
     Checks and the shape rule are those of :func:`chaoswarm.evaluation.experiment.run_experiment`.
+    ``energy_split_trials`` > 0: also split the energy gap of that many trials (the first
+    mode) into its parts (:func:`energy_split`; five physics flights per trial, serial).
     """
     from chaoswarm.core.files import write_json_atomic, write_text_atomic
     from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, preflight, run_tasks
@@ -155,7 +161,12 @@ def run_compare(
             **{**rep.__dict__, "run": {"physics_means": extra}}
         )
         write_outputs(out_dir / plant.value, sub, per_plant[plant.value], plots=plots)
-    rep = CompareReport(scenario.name, trials, names, per_plant, _delta(rows, names), run.to_json())
+    split = None
+    if energy_split_trials > 0:
+        split = energy_split(scenario, min(energy_split_trials, trials), modes[0])
+    rep = CompareReport(
+        scenario.name, trials, names, per_plant, _delta(rows, names), run.to_json(), split
+    )
     write_json_atomic(out_dir / "compare.json", rep.to_json(), overwrite=True)
     write_text_atomic(out_dir / "compare.md", render_compare(rep), overwrite=True)
     if plots:
@@ -202,4 +213,132 @@ def render_compare(rep: CompareReport) -> str:
         if extra:
             out += ["", "Physics only: " + ", ".join(f"{k} {v:.3g}" for k, v in extra.items())]
         out.append("")
+    if rep.energy_split is not None:
+        out.append(render_energy_split(rep.energy_split))
     return "\n".join(out) + "\n"
+
+
+# -- the energy gap, split into its parts (issue #12) --------------------------------------
+#: The parts of the grid-vs-physics energy gap, in the order they are removed.
+ENERGY_PARTS = (
+    "wind",
+    "altitude_holding",
+    "accelerations_turns",
+    "launch",
+    "steady_model",
+    "remainder",
+)
+#: The steady replay's first this many seconds (launch, climb, spin-up) are the ``launch`` part.
+LAUNCH_S = 10.0
+
+
+def _replay_energy(
+    scenario: Scenario, seed: int, log: list, mark: int = 0
+) -> tuple[float, float, int]:
+    """Fly ``log`` open loop on a fresh physics plant: (fleet energy Wh at the end, after
+    ``mark`` ticks, drones lost)."""
+    from chaoswarm.mission.draw import prepare
+    from chaoswarm.mission.loop import load_plant_factory
+
+    plant = load_plant_factory(PlantKind.PHYSICS)(prepare(scenario, seed).plant_spec())
+    try:
+        obs = plant.observe()
+        e_mark = float(np.sum(obs.energy_wh))
+        for i, (commands, dt_s) in enumerate(log):
+            obs = plant.step(commands, dt_s)
+            if i + 1 == mark:
+                e_mark = float(np.sum(obs.energy_wh))
+        return float(np.sum(obs.energy_wh)), e_mark, int(np.sum(~obs.active))
+    finally:
+        plant.close()
+
+
+def energy_split(scenario: Scenario, trials: int, mode: Mode = Mode.ADAPTIVE) -> dict[str, Any]:
+    """Split the physics − grid energy gap of the first ``trials`` trials into its parts.
+
+    Per trial: the physics mission is recorded (:func:`chaoswarm.mission.replay.record_mission`)
+    and its commands replayed open loop with one effect removed at a time, cumulatively:
+    ``wind`` (the same commands in still air), ``altitude_holding`` (and every altitude
+    command held at the first one), ``accelerations_turns`` (and each drone at its first
+    heading and its mean commanded speed: steady level flight), ``launch`` (that steady
+    replay's first :data:`LAUNCH_S` s, launch, climb and spin-up, against the grid model
+    over the same time), ``steady_model`` (the rest of the steady flight against the grid's
+    power model at the same speed and time) and
+    ``remainder`` (the grid model at the mean speed against the grid run's own energy: the
+    grid's speed profile). The parts sum to physics − grid. Fleet energies, Wh, means over
+    the trials; ``lost`` counts drones that left a replay (a steady straight line may meet
+    an obstacle, which lowers that replay's energy).
+    """
+    from dataclasses import replace as dc_replace
+
+    from chaoswarm.core.airframes import load_airframe
+    from chaoswarm.core.config import WindConfig
+    from chaoswarm.core.plant import Commands
+    from chaoswarm.mission.loop import run_mission
+    from chaoswarm.mission.replay import record_mission
+    from chaoswarm.plants.energy import PowerModel
+
+    parts: dict[str, list[float]] = {k: [] for k in ENERGY_PARTS}
+    totals: dict[str, list[float]] = {"physics": [], "grid": []}
+    lost = 0
+    models = [
+        PowerModel.from_airframe(load_airframe(f.model))
+        for f in scenario.fleet
+        for _ in range(f.count)
+    ]
+    for seed in trial_seeds(scenario, trials):
+        phys_sc = scenario.replace(
+            seed=seed, mission=dc_replace(scenario.mission, plant=PlantKind.PHYSICS, mode=mode)
+        )
+        result, log = record_mission(phys_sc)
+        grid = run_mission(phys_sc, plant=PlantKind.GRID)
+        calm = phys_sc.replace(wind=WindConfig())
+        e_phys = float(result.energy_wh)
+        e_calm, _, l1 = _replay_energy(calm, seed, log)
+        z0 = log[0][0].altitude_m
+        level = [(Commands(c.heading_rad, c.speed_mps, z0), dt) for c, dt in log]
+        e_level, _, l2 = _replay_energy(calm, seed, level)
+        speeds = np.mean([c.speed_mps for c, _ in log], axis=0)
+        steady_cmd = Commands(log[0][0].heading_rad, speeds, z0)
+        mark = round(LAUNCH_S / log[0][1])
+        e_steady, e_mark, l3 = _replay_energy(calm, seed, [(steady_cmd, dt) for _, dt in log], mark)
+        duration_h = sum(dt for _, dt in log) / 3600.0
+        p_model = float(sum(m.power_w(v) for m, v in zip(models, speeds, strict=True)))
+        e_model = p_model * duration_h
+        launch = e_mark - p_model * sum(dt for _, dt in log[:mark]) / 3600.0
+        e_grid = float(grid.energy_wh)
+        lost += l1 + l2 + l3
+        for k, v in zip(
+            ENERGY_PARTS,
+            (e_phys - e_calm, e_calm - e_level, e_level - e_steady, launch,
+             e_steady - e_model - launch, e_model - e_grid),
+            strict=True,
+        ):  # fmt: skip
+            parts[k].append(v)
+        totals["physics"].append(e_phys)
+        totals["grid"].append(e_grid)
+    return {
+        "trials": trials,
+        "mode": mode.value,
+        "physics_wh": float(np.mean(totals["physics"])),
+        "grid_wh": float(np.mean(totals["grid"])),
+        "gap_wh": float(np.mean(totals["physics"]) - np.mean(totals["grid"])),
+        "parts_wh": {k: float(np.mean(v)) for k, v in parts.items()},
+        "lost_in_replays": lost,
+    }
+
+
+def render_energy_split(split: dict[str, Any]) -> str:
+    """The energy split as a Markdown section."""
+    out = [
+        f"## Energy gap, split ({split['mode']}, first {split['trials']} trials)",
+        "",
+        f"physics {split['physics_wh']:.2f} Wh − grid {split['grid_wh']:.2f} Wh = "
+        f"{split['gap_wh']:+.2f} Wh (fleet, mean per trial)",
+        "",
+        "| part | Wh |",
+        "|---|---|",
+    ]
+    out += [f"| {k} | {v:+.2f} |" for k, v in split["parts_wh"].items()]
+    out += ["", f"Drones lost in the replays: {split['lost_in_replays']}", ""]
+    return "\n".join(out)

@@ -91,6 +91,7 @@ def handle_experiment(args: argparse.Namespace) -> int:
 
 def add_compare(p: argparse.ArgumentParser) -> None:
     _add_paired(p)
+    p.add_argument("--energy-split", type=int, default=0, metavar="N")
 
 
 def handle_compare(args: argparse.Namespace) -> int:
@@ -110,6 +111,7 @@ def handle_compare(args: argparse.Namespace) -> int:
         progress=show_progress(args),
         plots=not args.no_plots,
         force=args.force,
+        energy_split_trials=max(0, args.energy_split),
         **executor_kwargs(args),
     )
     if args.json:
