@@ -259,11 +259,13 @@ def energy_split(scenario: Scenario, trials: int, mode: Mode = Mode.ADAPTIVE) ->
     Per trial: the physics mission is recorded (:func:`chaoswarm.mission.replay.record_mission`)
     and its commands replayed open loop with one effect removed at a time, cumulatively:
     ``wind`` (the same commands in still air), ``altitude_holding`` (and every altitude
-    command held at the first one), ``accelerations_turns`` (and each drone at its first
-    heading and its mean commanded speed: steady level flight), ``launch`` (that steady
-    replay's first :data:`LAUNCH_S` s, launch, climb and spin-up, against the grid model
-    over the same time), ``steady_model`` (the rest of the steady flight against the grid's
-    power model at the same speed and time) and
+    command held at the first one), ``accelerations_turns`` (and each drone at its
+    mean commanded speed, flying straight toward the farthest corner of Ω's bounds for as
+    long as that line lasts, its power after :data:`LAUNCH_S` extrapolated to the mission's
+    time: steady level flight), ``launch`` (that steady replay's first :data:`LAUNCH_S` s,
+    launch, climb and spin-up, against the grid model over the same time),
+    ``steady_model`` (the rest of the steady flight against the grid's power model at the
+    same speed and time) and
     ``remainder`` (the grid model at the mean speed against the grid run's own energy: the
     grid's speed profile). The parts sum to physics − grid. Fleet energies, Wh, means over
     the trials; ``lost`` counts drones that left a replay (a steady straight line may meet
@@ -274,6 +276,7 @@ def energy_split(scenario: Scenario, trials: int, mode: Mode = Mode.ADAPTIVE) ->
     from chaoswarm.core.airframes import load_airframe
     from chaoswarm.core.config import WindConfig
     from chaoswarm.core.plant import Commands
+    from chaoswarm.mission.draw import prepare
     from chaoswarm.mission.loop import run_mission
     from chaoswarm.mission.replay import record_mission
     from chaoswarm.plants.energy import PowerModel
@@ -299,19 +302,34 @@ def energy_split(scenario: Scenario, trials: int, mode: Mode = Mode.ADAPTIVE) ->
         level = [(Commands(c.heading_rad, c.speed_mps, z0), dt) for c, dt in log]
         e_level, _, l2 = _replay_energy(calm, seed, level)
         speeds = np.mean([c.speed_mps for c, _ in log], axis=0)
-        steady_cmd = Commands(log[0][0].heading_rad, speeds, z0)
-        mark = round(LAUNCH_S / log[0][1])
-        e_steady, e_mark, l3 = _replay_energy(calm, seed, [(steady_cmd, dt) for _, dt in log], mark)
-        duration_h = sum(dt for _, dt in log) / 3600.0
+        # Steady level flight: each drone toward the farthest corner of Ω's bounds (a long
+        # straight line clear of the geofence), flown only as long as that line lasts, and
+        # its power after LAUNCH_S extrapolated to the mission's time.
+        setup = prepare(calm, seed)
+        x0, y0, x1, y1 = setup.plant_spec().area.bounds_m
+        corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
+        start = setup.start_pos_m
+        d = np.linalg.norm(corners[None, :, :] - start[:, None, :], axis=2)
+        far = corners[np.argmax(d, axis=1)]
+        heading = np.arctan2(far[:, 1] - start[:, 1], far[:, 0] - start[:, 0])
+        dt = log[0][1]
+        mark = round(LAUNCH_S / dt)
+        reach_s = float(np.min((d.max(axis=1) - 30.0) / np.maximum(speeds, 0.1)))
+        n_steady = min(len(log), max(mark + round(5.0 / dt), round(reach_s / dt)))
+        steady_cmd = Commands(heading, speeds, z0)
+        e_steady, e_mark, l3 = _replay_energy(calm, seed, [(steady_cmd, dt)] * n_steady, mark)
+        t_total = sum(t for _, t in log)
+        p_steady = (e_steady - e_mark) * 3600.0 / ((n_steady - mark) * dt)  # W, after launch
         p_model = float(sum(m.power_w(v) for m, v in zip(models, speeds, strict=True)))
-        e_model = p_model * duration_h
-        launch = e_mark - p_model * sum(dt for _, dt in log[:mark]) / 3600.0
+        e_model = p_model * t_total / 3600.0
+        launch = e_mark - p_model * mark * dt / 3600.0
+        e_steady_full = e_mark + p_steady * (t_total - mark * dt) / 3600.0
         e_grid = float(grid.energy_wh)
         lost += l1 + l2 + l3
         for k, v in zip(
             ENERGY_PARTS,
-            (e_phys - e_calm, e_calm - e_level, e_level - e_steady, launch,
-             e_steady - e_model - launch, e_model - e_grid),
+            (e_phys - e_calm, e_calm - e_level, e_level - e_steady_full, launch,
+             e_steady_full - e_model - launch, e_model - e_grid),
             strict=True,
         ):  # fmt: skip
             parts[k].append(v)
