@@ -53,3 +53,21 @@ def test_compare_same_trials_on_both_plants(
         )
     assert "true_coverage" in hp and "false_claimed" in hp
     assert (out / "coverage_vs_time.png").exists() and (out / "compare.md").exists()
+
+
+def test_energy_split_parts_sum_to_the_gap_and_the_steady_model_part_is_small() -> None:
+    """One short trial of the SITL paper scenario (20 s): the parts add up to physics − grid,
+    the 8 m/s wind costs energy, and steady level flight agrees with the grid's model."""
+    from dataclasses import replace
+
+    from chaoswarm.evaluation.compare import ENERGY_PARTS, energy_split
+    from chaoswarm.mission.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "sitl_paper.toml")
+    sc = sc.replace(mission=replace(sc.mission, duration_s=20.0))
+    split = energy_split(sc, 1)
+    parts = split["parts_wh"]
+    assert tuple(parts) == ENERGY_PARTS
+    assert sum(parts.values()) == pytest.approx(split["gap_wh"], abs=1e-9)
+    assert parts["wind"] > 0.0
+    assert abs(parts["steady_model"]) < 0.05 * split["grid_wh"]
