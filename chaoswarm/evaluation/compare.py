@@ -146,17 +146,7 @@ def run_compare(
     for plant in PLANTS:
         sub = [r for r in rows if r["plant"] == plant.value]
         rep = summarise(sub, names, scenario=scenario.name, plant=plant.value, trials=trials)
-        extra = {}
-        if plant is PlantKind.PHYSICS:
-            ok = [r for r in sub if r.get("status") == "ok"]
-            extra = {
-                m: {
-                    k: float(np.mean([r[k] for r in ok if r["mode"] == m and k in r]))
-                    for k in PHYSICS_METRICS
-                    if any(k in r for r in ok)
-                }
-                for m in names
-            }
+        extra = _physics_means(sub, names) if plant is PlantKind.PHYSICS else {}
         per_plant[plant.value] = ExperimentReport(
             **{**rep.__dict__, "run": {"physics_means": extra}}
         )
@@ -253,6 +243,44 @@ def _replay_energy(
         plant.close()
 
 
+def _steady_replay(
+    calm: Scenario, seed: int, speeds: np.ndarray, z0: np.ndarray, dt: float, n_log: int
+) -> tuple[float, float, int, int]:
+    """Steady level flight: each drone toward the farthest corner of Ω's bounds (a long
+    straight line clear of the geofence) at its mean speed, flown only as long as that line
+    lasts. Returns the fleet energy, Wh, at the end and at :data:`LAUNCH_S`, the drones
+    lost, and the ticks flown."""
+    from chaoswarm.core.plant import Commands
+    from chaoswarm.mission.draw import prepare
+
+    setup = prepare(calm, seed)
+    x0, y0, x1, y1 = setup.plant_spec().area.bounds_m
+    corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
+    start = setup.start_pos_m
+    d = np.linalg.norm(corners[None, :, :] - start[:, None, :], axis=2)
+    far = corners[np.argmax(d, axis=1)]
+    heading = np.arctan2(far[:, 1] - start[:, 1], far[:, 0] - start[:, 0])
+    mark = round(LAUNCH_S / dt)
+    reach_s = float(np.min((d.max(axis=1) - 30.0) / np.maximum(speeds, 0.1)))
+    n_steady = min(n_log, max(mark + round(5.0 / dt), round(reach_s / dt)))
+    steady_cmd = Commands(heading, speeds, z0)
+    e_steady, e_mark, lost = _replay_energy(calm, seed, [(steady_cmd, dt)] * n_steady, mark)
+    return e_steady, e_mark, lost, n_steady
+
+
+def _physics_means(rows: list[dict[str, Any]], names: tuple[str, ...]) -> dict[str, Any]:
+    """Per mode, the mean of each physics-only metric over the trials that finished."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    return {
+        m: {
+            k: float(np.mean([r[k] for r in ok if r["mode"] == m and k in r]))
+            for k in PHYSICS_METRICS
+            if any(k in r for r in ok)
+        }
+        for m in names
+    }
+
+
 def energy_split(scenario: Scenario, trials: int, mode: Mode = Mode.ADAPTIVE) -> dict[str, Any]:
     """Split the physics − grid energy gap of the first ``trials`` trials into its parts.
 
@@ -276,7 +304,6 @@ def energy_split(scenario: Scenario, trials: int, mode: Mode = Mode.ADAPTIVE) ->
     from chaoswarm.core.airframes import load_airframe
     from chaoswarm.core.config import WindConfig
     from chaoswarm.core.plant import Commands
-    from chaoswarm.mission.draw import prepare
     from chaoswarm.mission.loop import run_mission
     from chaoswarm.mission.replay import record_mission
     from chaoswarm.plants.energy import PowerModel
@@ -302,22 +329,9 @@ def energy_split(scenario: Scenario, trials: int, mode: Mode = Mode.ADAPTIVE) ->
         level = [(Commands(c.heading_rad, c.speed_mps, z0), dt) for c, dt in log]
         e_level, _, l2 = _replay_energy(calm, seed, level)
         speeds = np.mean([c.speed_mps for c, _ in log], axis=0)
-        # Steady level flight: each drone toward the farthest corner of Ω's bounds (a long
-        # straight line clear of the geofence), flown only as long as that line lasts, and
-        # its power after LAUNCH_S extrapolated to the mission's time.
-        setup = prepare(calm, seed)
-        x0, y0, x1, y1 = setup.plant_spec().area.bounds_m
-        corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
-        start = setup.start_pos_m
-        d = np.linalg.norm(corners[None, :, :] - start[:, None, :], axis=2)
-        far = corners[np.argmax(d, axis=1)]
-        heading = np.arctan2(far[:, 1] - start[:, 1], far[:, 0] - start[:, 0])
         dt = log[0][1]
         mark = round(LAUNCH_S / dt)
-        reach_s = float(np.min((d.max(axis=1) - 30.0) / np.maximum(speeds, 0.1)))
-        n_steady = min(len(log), max(mark + round(5.0 / dt), round(reach_s / dt)))
-        steady_cmd = Commands(heading, speeds, z0)
-        e_steady, e_mark, l3 = _replay_energy(calm, seed, [(steady_cmd, dt)] * n_steady, mark)
+        e_steady, e_mark, l3, n_steady = _steady_replay(calm, seed, speeds, z0, dt, len(log))
         t_total = sum(t for _, t in log)
         p_steady = (e_steady - e_mark) * 3600.0 / ((n_steady - mark) * dt)  # W, after launch
         p_model = float(sum(m.power_w(v) for m, v in zip(models, speeds, strict=True)))
