@@ -30,11 +30,8 @@ from __future__ import annotations
 
 import logging
 import math
-import operator
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field, fields
-from enum import StrEnum
-from types import MappingProxyType
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -42,36 +39,40 @@ from numpy.typing import NDArray
 
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
+from chaoswarm.algorithm.rules import (
+    _INDEX,
+    _SYMBOL,
+    FIELD_NAMES,
+    PROFILE_METRICS,
+    Rule,
+    RuleSet,
+    _by_symbol,
+    default_rules,
+    to_config_units,
+)
+from chaoswarm.algorithm.rules import (
+    Condition as Condition,  # re-exported: the rule types used to live here
+)
+from chaoswarm.algorithm.rules import Op as Op
 from chaoswarm.algorithm.terrain_profile import TerritoryProfile
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
 
 log = logging.getLogger(__name__)
 
-#: Params field names in θ order.
-FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params))
-_INDEX: dict[str, int] = {name: i for i, name in enumerate(FIELD_NAMES)}
-_SYMBOL: dict[str, str] = {name: sym for sym, name in SYMBOLS.items()}
-_T_R = _INDEX["t_r_s"]
-
 #: Parameters that are counts in the paper; their target is rounded (step 6).
 INTEGRAL_FIELDS: tuple[str, ...] = ("z_cells", "n_d")
+_T_R = _INDEX["t_r_s"]
 
-#: The metrics of s(t) a rule condition may test (attributes of TerritoryProfile).
-PROFILE_METRICS: tuple[str, ...] = (
-    "kappa",
-    "rho_o",
-    "gamma",
-    "delta",
-    "phi",
-    "rho_r",
-    "C_u",
-    "beta",
-)
+# The one magnitude table lives in the shipped rules file (chaoswarm/algorithm/
+# default_rules.toml, justified entry by entry in docs/controller.md); these are its values.
+_DEFAULT = default_rules()
+RULES: tuple[Rule, ...] = _DEFAULT.rules
 
-#: Defaults (paper: α = 0.35, eq. (4) cap 3.0 s; ours: the composition cap).
-DEFAULT_ALPHA = 0.35
-DEFAULT_T_R_CAP_S = 3.0
-DEFAULT_MAX_SHIFT_FRAC = 0.30
+#: Defaults (paper: α = 0.35, eq. (4) cap 3.0 s; ours: the composition cap), from the file.
+DEFAULT_ALPHA = _DEFAULT.alpha
+DEFAULT_T_R_CAP_S = _DEFAULT.t_r_cap_s
+DEFAULT_MAX_SHIFT_FRAC = _DEFAULT.max_shift_frac
+DEFAULT_ADAPT_PERIOD_S = _DEFAULT.adapt_period_s
 
 #: Convergence toward a constant target (docs/controller.md): θ has *converged* once every
 #: parameter's remaining gap |θ* − θ| is at most 30 % of its initial gap, and has *settled*
@@ -80,188 +81,6 @@ DEFAULT_MAX_SHIFT_FRAC = 0.30
 #: "convergence within three to four cycles".
 CONVERGED_GAP_FRAC = 0.30
 SETTLED_GAP_FRAC = 0.20
-
-
-def to_config_units(name: str, value: float) -> float:
-    """A value of field ``name`` in config units (ψ_max in degrees, everything else as is)."""
-    return math.degrees(value) if name == "psi_max_rad" else float(value)
-
-
-def _by_symbol(values: Mapping[str, float]) -> dict[str, float]:
-    """Field-name mapping -> paper-symbol mapping in config units (for JSON)."""
-    return {_SYMBOL[k]: to_config_units(k, v) for k, v in values.items()}
-
-
-class Op(StrEnum):
-    """Comparison of a profile metric with a threshold."""
-
-    GT = ">"
-    GE = ">="
-    LT = "<"
-    LE = "<="
-
-
-_OP_FUNC: dict[Op, Callable[[float, float], bool]] = {
-    Op.GT: operator.gt,
-    Op.GE: operator.ge,
-    Op.LT: operator.lt,
-    Op.LE: operator.le,
-}
-
-
-@dataclass(frozen=True, slots=True)
-class Condition:
-    """``metric op threshold`` over a :class:`TerritoryProfile`, e.g. κ > 0.3."""
-
-    metric: str  #: one of PROFILE_METRICS
-    op: Op
-    threshold: float
-
-    def __post_init__(self) -> None:
-        if self.metric not in PROFILE_METRICS:
-            raise ScenarioError(
-                "controller.rule.condition.metric",
-                self.metric,
-                f"one of {', '.join(PROFILE_METRICS)}",
-            )
-        object.__setattr__(self, "op", Op(self.op))
-
-    def holds(self, profile: TerritoryProfile) -> bool:
-        """True when the condition holds on ``profile``."""
-        return bool(_OP_FUNC[self.op](getattr(profile, self.metric), self.threshold))
-
-    def __str__(self) -> str:
-        return f"{self.metric} {self.op.value} {self.threshold:g}"
-
-
-@dataclass(frozen=True, slots=True)
-class Rule:
-    """One row of Table 3 with our magnitudes.
-
-    Parameters
-    ----------
-    number
-        The rule's number in Table 3.
-    name
-        Short human name.
-    condition
-        When the rule fires.
-    deltas
-        Params field name -> additive delta from θ₀, internal units (ψ_max in rad,
-        s_max and z in cells, times in s).
-    only_if
-        Field name -> extra condition for that one delta (Rule 1's τ part: φ ≤ 0.7).
-    """
-
-    number: int
-    name: str
-    condition: Condition
-    deltas: Mapping[str, float]
-    only_if: Mapping[str, Condition] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        for name, value in self.deltas.items():
-            if name not in _INDEX:
-                raise ScenarioError(
-                    f"controller.rule{self.number}.deltas", name, f"one of {', '.join(FIELD_NAMES)}"
-                )
-            if not math.isfinite(value):
-                raise ScenarioError(
-                    f"controller.rule{self.number}.deltas.{name}", value, "a finite number"
-                )
-        for name in self.only_if:
-            if name not in self.deltas:
-                raise ScenarioError(
-                    f"controller.rule{self.number}.only_if", name, "a parameter the rule adjusts"
-                )
-        # Read-only views: the rule table is shared module state and must not be mutated.
-        object.__setattr__(self, "deltas", MappingProxyType(dict(self.deltas)))
-        object.__setattr__(self, "only_if", MappingProxyType(dict(self.only_if)))
-
-    def fires(self, profile: TerritoryProfile) -> bool:
-        """True when the rule's condition holds."""
-        return self.condition.holds(profile)
-
-    def effective_deltas(self, profile: TerritoryProfile) -> dict[str, float]:
-        """The deltas this rule contributes on ``profile`` once it fires (guards applied)."""
-        return {
-            name: value
-            for name, value in self.deltas.items()
-            if name not in self.only_if or self.only_if[name].holds(profile)
-        }
-
-    def to_json(self) -> dict[str, Any]:
-        """The rule in config units (ψ_max in degrees), by paper symbol."""
-        return {
-            "number": self.number,
-            "name": self.name,
-            "condition": str(self.condition),
-            "deltas": _by_symbol(self.deltas),
-            "only_if": {_SYMBOL[k]: str(c) for k, c in self.only_if.items()},
-        }
-
-
-# The one magnitude table. Justification per entry in docs/controller.md; each delta is
-# 10–30 % of its Table 2 range (b 4.5, ξ 1.7, τ 0.5, z 7, Δt_c 4.5, n_d 15, s_max 70,
-# t_r 12.5, T_v 4.5, ψ_max 25°) and below the 30 % composition cap.
-RULES: tuple[Rule, ...] = (
-    Rule(
-        1,
-        "concave pockets",
-        Condition("kappa", Op.GT, 0.3),
-        {"b": +0.8, "xi": +0.3, "tau": -0.08},
-        # Footnote of Table 3: Rule 1 lowers τ only while φ ≤ 0.7 (Rule 9 takes precedence).
-        only_if={"tau": Condition("phi", Op.LE, 0.7)},
-    ),
-    Rule(
-        2,
-        "dense obstacles",
-        Condition("rho_o", Op.GT, 0.1),
-        {"z_cells": +2.0, "dt_c_s": -1.0, "n_d": +4.0},
-    ),
-    Rule(
-        3,
-        "narrow corridors",
-        Condition("gamma", Op.LT, 0.5),
-        {"xi": -0.25, "s_max_cells": -10.0},
-    ),
-    Rule(
-        4,
-        "late coverage",
-        Condition("phi", Op.GT, 0.7),
-        {"T_v_s": -0.5, "b": +0.6},
-    ),
-    Rule(
-        5,
-        "fragmented remainder",
-        Condition("C_u", Op.GT, 3),
-        {"t_r_s": -1.5},
-    ),
-    Rule(
-        6,
-        "redundant scanning",
-        Condition("rho_r", Op.GT, 0.25),
-        {"b": +0.6, "t_r_s": -1.25, "T_v_s": -0.5},
-    ),
-    Rule(
-        7,
-        "boundary pressure",
-        Condition("beta", Op.GT, 0.6),
-        {"s_max_cells": +15.0, "xi": -0.2, "t_r_s": -1.25},
-    ),
-    Rule(
-        8,
-        "sparse envelope",
-        Condition("delta", Op.LT, 0.7),
-        {"psi_max_rad": math.radians(5.0), "n_d": +3.0},
-    ),
-    Rule(
-        9,
-        "late stuck threshold",
-        Condition("phi", Op.GT, 0.5),
-        {"tau": +0.10},
-    ),
-)
 
 
 @dataclass(frozen=True, slots=True)
@@ -497,6 +316,21 @@ class AdaptiveController(_Recorded):
         self._t_r_floor_s = float(self._theta0[_T_R] - self.t_r_cap_s)
         self._current = baseline
         self._record = _Record(t0_s, baseline)
+
+    @classmethod
+    def from_rule_set(
+        cls, rule_set: RuleSet, baseline: Params = BASELINE, *, t0_s: float = 0.0
+    ) -> AdaptiveController:
+        """The controller of a :class:`~chaoswarm.algorithm.rules.RuleSet` (its rules, α,
+        eq. (4) cap and composition fraction; T_adapt is the mission loop's)."""
+        return cls(
+            baseline,
+            alpha=rule_set.alpha,
+            rules=rule_set.rules,
+            t_r_cap_s=rule_set.t_r_cap_s,
+            max_shift_frac=rule_set.max_shift_frac,
+            t0_s=t0_s,
+        )
 
     # -- state ---------------------------------------------------------------------------
     @property

@@ -135,11 +135,14 @@ def _build(
         None if plant_obj.observes_truth else CoverageGrid(setup.territory, cell_m, setup.fleet.n)
     )
     analyser = TerritoryAnalyser(setup.territory, claimed, slow_period_s=mc.slow_period_s)
+    rs = scenario.controller.rules
     controller = make_controller(
         mode,
         scenario.params,
-        alpha=scenario.controller.alpha,
-        t_r_cap_s=scenario.controller.t_r_cap_s,
+        alpha=rs.alpha,
+        rules=rs.rules,
+        t_r_cap_s=rs.t_r_cap_s,
+        max_shift_frac=rs.max_shift_frac,
     )
     # The paper's remedy for positioning error: inflate SAFE_DISTANCE and z by 3σ of the nav solution.
     nav_sigma_m = float(plant_obj.nav_sigma_m)
@@ -240,7 +243,7 @@ def run_mission(
     radius = m.setup.fleet.scan_radius_m
     n_ticks = mc.n_ticks
     tick = mc.tick_s
-    adapt_every = max(1, round(mc.adapt_period_s / tick))
+    adapt_every = max(1, round(scenario.controller.rules.adapt_period_s / tick))
     events: list[Event] = []
     theta = scenario.params
     eng_src: Params | None = None  # the θ that eng_theta was inflated from

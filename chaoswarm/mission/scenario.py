@@ -25,6 +25,7 @@ from typing import Any
 
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, Params
+from chaoswarm.algorithm.rules import RuleSet, default_rules, load_rules
 from chaoswarm.core import limits as L
 from chaoswarm.core.config import (
     AutopilotConfig,
@@ -212,12 +213,25 @@ class FleetConfig:
 
 @dataclass(frozen=True, slots=True)
 class ControllerConfig:
-    alpha: float = 0.35  #: interpolation rate toward θ*
-    t_r_cap_s: float = 3.0  #: eq. (4): t_r* ≥ t_r0 − this
+    """``[controller]``: the rule set (``rules`` names a rules file; docs/controller.md).
 
-    def __post_init__(self) -> None:
-        _finite("alpha", self.alpha, lo=0.0, hi=1.0, strict_lo=True)
-        _nonneg("t_r_cap_s", self.t_r_cap_s, L.MAX_TIME_CONSTANT_S)
+    The scenario keys ``controller.alpha``, ``controller.t_r_cap_s`` and
+    ``mission.adapt_period_s`` are shorthands that change the default rule set; a scenario
+    that names a rules file takes all four constants from it, and naming either shorthand
+    as well is an error.
+    """
+
+    rules: RuleSet = field(default_factory=default_rules)
+
+    @property
+    def alpha(self) -> float:
+        """Interpolation rate toward θ* (from the rule set)."""
+        return self.rules.alpha
+
+    @property
+    def t_r_cap_s(self) -> float:
+        """Eq. (4): t_r* ≥ t_r0 − this, s (from the rule set)."""
+        return self.rules.t_r_cap_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,15 +257,37 @@ class Scenario:
     faults: tuple[FaultConfig, ...] = ()
     source: str | None = field(default=None, compare=False)
 
+    def __post_init__(self) -> None:
+        # T_adapt is stored twice (the rule set and [mission], which the loop's readers
+        # know); a variant that changes one alone would run with a silent mix.
+        if self.mission.adapt_period_s != self.controller.rules.adapt_period_s:
+            raise ScenarioError(
+                "mission.adapt_period_s",
+                self.mission.adapt_period_s,
+                f"the rule set's adapt_period_s = {self.controller.rules.adapt_period_s:g} "
+                "(change both with Scenario.with_rules)",
+            )
+
     @property
     def n_drones(self) -> int:
         return sum(g.count for g in self.fleet)
+
+    def with_rules(self, rules: RuleSet) -> Scenario:
+        """A copy flying ``rules`` (its T_adapt goes to ``mission.adapt_period_s`` too)."""
+        import dataclasses
+
+        return dataclasses.replace(
+            self,
+            controller=dataclasses.replace(self.controller, rules=rules),
+            mission=dataclasses.replace(self.mission, adapt_period_s=rules.adapt_period_s),
+        )
 
     def to_json(self) -> dict[str, Any]:
         """The scenario as plain JSON (ψ_max in degrees), without ``source``."""
         d = _jsonable(self)
         d.pop("source", None)
         d["params"] = self.params.to_json()
+        d["controller"]["rules"] = self.controller.rules.to_json()
         for k in ("geojson", "origin_lat_lon"):  # absent when unset: metric fingerprints unchanged
             if d["territory"][k] is None:
                 del d["territory"][k]
@@ -333,6 +369,8 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
             _coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
         )
     if is_dataclass(tp):
+        if isinstance(tp, type) and isinstance(value, tp):  # already validated (a RuleSet)
+            return value
         if not isinstance(value, dict):
             raise ScenarioError(key, value, "a table")
         return build_dataclass(tp, value, key)
@@ -565,6 +603,13 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
         raise ScenarioError("params", params_raw, "a table of θ by paper symbol")
     params = Params.from_symbols(params_raw, key="params")
     sections: dict[str, Any] = {}
+    ctl_table = _controller_table(raw, source)
+    raw = {**raw, "controller": ctl_table}
+    if "rules" in ctl_table:  # T_adapt comes from the rule set (Scenario checks they agree)
+        mission_raw = raw.get("mission", {})
+        if isinstance(mission_raw, dict):
+            period = ctl_table["rules"].adapt_period_s
+            raw["mission"] = {**mission_raw, "adapt_period_s": period}
     for key, cls in (
         ("mission", MissionConfig),
         ("engine", EngineConstants),
@@ -599,6 +644,57 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
     check_plant(scenario, scenario.mission.plant)
     check_resources(scenario)
     return scenario
+
+
+#: Scenario shorthands for the rule set's constants: raw key -> rules-file key.
+_RULE_SHORTHANDS: dict[tuple[str, str], str] = {
+    ("controller", "alpha"): "alpha",
+    ("controller", "t_r_cap_s"): "t_r_cap_s",
+    ("mission", "adapt_period_s"): "adapt_period_s",
+}
+
+
+def _controller_table(raw: dict[str, Any], source: str | None) -> dict[str, Any]:
+    """The ``[controller]`` table with ``rules`` resolved to a :class:`RuleSet`.
+
+    ``rules = "file.toml"`` (relative to the scenario file) loads that file; otherwise the
+    default rule set, with the shorthands ``controller.alpha``, ``controller.t_r_cap_s`` and
+    ``mission.adapt_period_s`` applied. Naming a file and a shorthand is refused.
+    """
+    table = raw.get("controller", {})
+    if not isinstance(table, dict):
+        raise ScenarioError("controller", table, "a table")
+    given = {
+        (sec, k): raw[sec][k]
+        for sec, k in _RULE_SHORTHANDS
+        if isinstance(raw.get(sec), dict) and k in raw[sec]
+    }
+    out = {k: v for k, v in table.items() if k not in ("alpha", "t_r_cap_s", "rules")}
+    if "rules" in table:
+        name = table["rules"]
+        if not isinstance(name, str) or not name.strip():
+            raise ScenarioError("controller.rules", name, "a rules file path (TOML)")
+        for (sec, k), v in given.items():
+            raise ScenarioError(
+                f"{sec}.{k}",
+                v,
+                f"no {k} when controller.rules names a rules file (set it in that file)",
+            )
+        path = Path(name)
+        if source and not path.is_absolute():
+            path = Path(source).parent / path
+        out["rules"] = load_rules(path)
+        return out
+    if given:
+        changes: dict[str, float] = {}
+        for (sec, k), v in given.items():
+            changes[k] = _coerce(float, v, f"{sec}.{k}")
+        try:
+            out["rules"] = default_rules().with_constants(**changes)
+        except ScenarioError as e:
+            sec = next(s for (s, k) in _RULE_SHORTHANDS if k == e.key)
+            raise ScenarioError(f"{sec}.{e.key}", e.value, e.allowed) from None
+    return out
 
 
 def _check_name(name: Any) -> None:
