@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NoReturn
 
-from chaoswarm.app.commands import evaluate, physics, replay, run
+from chaoswarm.app.commands import adapt, evaluate, physics, replay, run
 from chaoswarm.core.errors import ChaoswarmError, ScenarioError
 
 log = logging.getLogger("chaoswarm")
@@ -76,6 +76,18 @@ COMMANDS: tuple[Command, ...] = (
         "the paper's GA over fleet recipes, eq. (5)",
         evaluate.add_optimize,
         evaluate.handle_optimize,
+    ),
+    Command(
+        "maps",
+        "random non-convex territories spanning the rules' thresholds",
+        adapt.add_maps,
+        adapt.handle_maps,
+    ),
+    Command(
+        "tune-rules",
+        "learn the rule magnitudes (Optuna TPE) and judge them on held-out maps",
+        adapt.add_tune,
+        adapt.handle_tune,
     ),
     Command(
         "airframe",

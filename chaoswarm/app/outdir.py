@@ -16,7 +16,13 @@ from chaoswarm.core.files import OutputDirError, check_writable_dir, safe_name
 
 #: The file that marks a result of a command, for folders without a result store
 #: (``trials.csv`` alone: the per-plant folders ``grid/`` and ``physics/`` of compare).
-MARKERS = {"run": "result.json", "flight-test": "flight_test.json", "experiment": "trials.csv"}
+MARKERS = {
+    "run": "result.json",
+    "flight-test": "flight_test.json",
+    "experiment": "trials.csv",
+    "maps": "maps.csv",
+    "tune-rules": "tune.json",
+}
 #: Where a command writes when no ``--out`` is given.
 DEFAULT_PARENT = Path("runs")
 

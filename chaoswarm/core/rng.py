@@ -24,6 +24,7 @@ class Stream(IntEnum):
     START = 7
     BASELINE = 8
     FAULTS = 9
+    MAPS = 10  #: generated territories (chaoswarm.mission.maps)
 
 
 def rng_for(seed: int, stream: Stream, *index: int) -> np.random.Generator:
