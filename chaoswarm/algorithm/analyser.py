@@ -509,3 +509,160 @@ class TerritoryAnalyser:
             phi=self.grid.phi, rho_r=self.grid.rho_r, C_u=self._C_u, beta=self._beta
         )
         return TerritoryProfile(static=self.static, dynamic=dyn)
+
+
+# --- local profiles (mode adaptive_local) ----------------------------------------------
+#: Default side W of a drone's neighbourhood window, metres (``[controller] local_window_m``).
+DEFAULT_LOCAL_WINDOW_M = 200.0
+
+
+def window_static(territory: Territory, box: Polygon) -> StaticProfile | None:
+    """The static layer of Ω ∩ ``box`` (None when the window holds no area of Ω).
+
+    The definitions of :func:`static_profile` on the clipped polygon P = Ω ∩ box, with one
+    change: ρ_o counts the part of each obstacle disc inside the box (a disc on the window
+    edge counts in part), over |P|. The window's cut edges are no boundary of Ω, but they
+    are of P: an open window clips to a rectangle (κ = 0, γ = δ = 1), a window across a
+    bottleneck between two rooms splits under erosion (γ < 1/2), as on a whole map.
+    """
+    parts = _polygon_parts(shapely.intersection(territory.polygon, box), 0.0)
+    if not parts:
+        return None
+    poly: Polygon | MultiPolygon = parts[0] if len(parts) == 1 else MultiPolygon(parts)
+    area = float(poly.area)
+    if area <= 0.0:
+        return None
+    x0, y0, x1, y1 = poly.bounds
+    obst = 0.0
+    obs = territory.obstacles
+    for (cx, cy), r in zip(obs.center_m, obs.radius_m, strict=True):
+        disc = Point(float(cx), float(cy)).buffer(float(r), quad_segs=EROSION_QUAD_SEGS)
+        obst += float(shapely.intersection(disc, box).area)
+    return StaticProfile(
+        kappa=_clamp01(1.0 - area / float(poly.convex_hull.area)),
+        rho_o=_clamp01(obst / area),
+        gamma=corridor_factor(poly).gamma,
+        delta=_clamp01(area / ((x1 - x0) * (y1 - y0))),
+        Q=_clamp01(4.0 * math.pi * area / float(poly.length) ** 2),
+    )
+
+
+class LocalAnalyser:
+    """s(t) of each drone's neighbourhood: a square window of side W around it.
+
+    Windows sit on a lattice of spacing W/2 from the grid's lower-left corner; a drone
+    uses the window of its nearest lattice point, so it is at most W/4 from the window's
+    centre along x and y (and the window always holds the W/2 square centred on it).
+    The lattice keeps the expensive static metrics (κ, ρ_o, γ, δ: ~40 GEOS erosions for γ)
+    to one computation per window, cached by lattice index the first time a drone enters
+    it, so the cost grows with the windows flown, not with time or drones.
+
+    The dynamic metrics are those of the coverage grid restricted to the free cells whose
+    centres lie in the window, recomputed at every call (a window has ~(W/cell)² cells):
+
+    * φ_w = scanned / free cells of the window;
+    * ρ_r,w = Σ max(v − 1, 0) / Σ v over the window's visit counts v (a scan event on an
+      already-scanned cell is redundant, as for ρ_r);
+    * C_u,w = clusters of the window's unscanned free cells (8-connected, as C_u);
+    * β_w = |U_w ∩ B| / |U_w|, with B the whole map's boundary band (the window's cut
+      edges are not a boundary of Ω).
+
+    Parameters
+    ----------
+    analyser
+        The whole-map analyser (its grid, boundary band, cluster noise filter, and its
+        static layer for a window that holds no area of Ω).
+    window_m
+        W, metres (> 0).
+    """
+
+    def __init__(self, analyser: TerritoryAnalyser, window_m: float = DEFAULT_LOCAL_WINDOW_M):
+        if not (isinstance(window_m, int | float) and math.isfinite(window_m) and window_m > 0):
+            raise ScenarioError("controller.local_window_m", window_m, "a number > 0 (m)")
+        self.analyser = analyser
+        self.grid = grid = analyser.grid
+        self.window_m = float(window_m)
+        self.spacing_m = 0.5 * self.window_m
+        self._static: dict[tuple[int, int], StaticProfile] = {}
+        self._cx = grid.centers_x[0, :]  # (nx,) cell-centre x
+        self._cy = grid.centers_y[:, 0]  # (ny,) cell-centre y
+
+    def window_index(self, pos_m: NDArray[np.float64]) -> NDArray[np.int64]:
+        """(n, 2) lattice index (i, j) of the window of each position (n, 2), metres."""
+        rel = (np.asarray(pos_m, dtype=np.float64) - self.grid.origin_m) / self.spacing_m
+        return np.round(rel).astype(np.int64)
+
+    def window_center_m(self, index: tuple[int, int]) -> tuple[float, float]:
+        """Centre of lattice window ``index``, metres."""
+        ox, oy = self.grid.origin_m
+        return float(ox + index[0] * self.spacing_m), float(oy + index[1] * self.spacing_m)
+
+    def _box(self, index: tuple[int, int]) -> Polygon:
+        cx, cy = self.window_center_m(index)
+        h = 0.5 * self.window_m
+        return shapely.box(cx - h, cy - h, cx + h, cy + h)
+
+    def static_of(self, index: tuple[int, int]) -> StaticProfile:
+        """The static layer of window ``index`` (cached)."""
+        st = self._static.get(index)
+        if st is None:
+            st = window_static(self.analyser.territory, self._box(index))
+            if st is None:  # no area of Ω in the window (a drone far outside): whole map
+                st = self.analyser.static
+            self._static[index] = st
+        return st
+
+    @property
+    def windows_computed(self) -> int:
+        """Lattice windows whose static layer has been computed so far."""
+        return len(self._static)
+
+    def _slices(self, index: tuple[int, int]) -> tuple[slice, slice]:
+        cx, cy = self.window_center_m(index)
+        h = 0.5 * self.window_m
+        xs = np.flatnonzero(np.abs(self._cx - cx) <= h)
+        ys = np.flatnonzero(np.abs(self._cy - cy) <= h)
+        if not xs.size or not ys.size:
+            return slice(0, 0), slice(0, 0)
+        return slice(int(ys[0]), int(ys[-1]) + 1), slice(int(xs[0]), int(xs[-1]) + 1)
+
+    def dynamic_of(self, index: tuple[int, int]) -> DynamicProfile:
+        """The dynamic layer of window ``index`` now."""
+        sy, sx = self._slices(index)
+        g = self.grid
+        free = g.free[sy, sx]
+        visits = g.visits[sy, sx]
+        n_free = int(np.count_nonzero(free))
+        if n_free == 0:
+            return DynamicProfile(phi=0.0, rho_r=0.0, C_u=0, beta=0.0)
+        v = np.where(free, visits, 0).astype(np.int64)
+        scanned = v > 0
+        events = int(v.sum())
+        redundant = int(np.maximum(v - 1, 0).sum())
+        unscanned = free & ~scanned
+        n_u = int(np.count_nonzero(unscanned))
+        origin = g.origin_m + g.cell_size_m * np.array([sx.start, sy.start], dtype=np.float64)
+        clusters = label_clusters(unscanned, origin, g.cell_size_m, self.analyser.min_cluster_cells)
+        band = self.analyser.boundary_mask[sy, sx]
+        return DynamicProfile(
+            phi=float(np.count_nonzero(scanned)) / n_free,
+            rho_r=redundant / events if events else 0.0,
+            C_u=clusters.count,
+            beta=float(np.count_nonzero(unscanned & band)) / n_u if n_u else 0.0,
+        )
+
+    def profiles(self, pos_m: NDArray[np.float64]) -> list[TerritoryProfile]:
+        """s(t) of every drone's window; ``pos_m`` (n, 2) the drones' positions, metres.
+
+        Drones that share a window share one computation.
+        """
+        idx = self.window_index(pos_m)
+        done: dict[tuple[int, int], TerritoryProfile] = {}
+        out: list[TerritoryProfile] = []
+        for i, j in idx:
+            key = (int(i), int(j))
+            prof = done.get(key)
+            if prof is None:
+                prof = done[key] = TerritoryProfile(self.static_of(key), self.dynamic_of(key))
+            out.append(prof)
+        return out

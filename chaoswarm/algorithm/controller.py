@@ -91,15 +91,19 @@ class RuleFiring:
     rule: int
     name: str
     deltas: dict[str, float]
+    drone: int | None = None  #: the drone whose neighbourhood fired it (adaptive_local)
 
     def to_json(self) -> dict[str, Any]:
         """By paper symbol, ψ_max in degrees."""
-        return {
+        out: dict[str, Any] = {
             "t_s": self.t_s,
             "rule": self.rule,
             "name": self.name,
             "deltas": _by_symbol(self.deltas),
         }
+        if self.drone is not None:
+            out["drone"] = self.drone
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -474,12 +478,106 @@ class FixedController(_Recorded):
         }
 
 
+class LocalAdaptiveController:
+    """Mode "adaptive_local": one :class:`AdaptiveController` per drone, fed its window's s(t).
+
+    Every drone's θ follows its own neighbourhood (``LocalAnalyser.profiles``); the
+    engine receives them stacked as a :class:`~chaoswarm.algorithm.engine.DroneParams`.
+    :attr:`history` is the swarm-mean θ(t) (what the swarm-level fields fly);
+    :attr:`drone_history` holds every drone's own θ(t) and :attr:`firings` every drone's
+    firings, each with its drone index.
+
+    Parameters
+    ----------
+    n
+        Number of drones.
+    baseline, kwargs
+        θ₀ and the options of :class:`AdaptiveController` (the same for every drone).
+    """
+
+    mode = Mode.ADAPTIVE_LOCAL
+
+    def __init__(self, n: int, baseline: Params = BASELINE, **kwargs: Any) -> None:
+        from chaoswarm.algorithm.engine.drone_params import DroneParams
+
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ScenarioError("fleet", n, "at least one drone")
+        self._drone_params = DroneParams
+        self.drones: tuple[AdaptiveController, ...] = tuple(
+            AdaptiveController(baseline, **kwargs) for _ in range(n)
+        )
+        self.baseline = self.drones[0].baseline
+        self._current = DroneParams.from_params([baseline] * n)
+        t0 = kwargs.get("t0_s", 0.0)
+        self._history: list[tuple[float, Params]] = [(float(t0), self._current.swarm())]
+        self._firings: list[RuleFiring] = []
+
+    @property
+    def n(self) -> int:
+        return len(self.drones)
+
+    @property
+    def current(self) -> Any:
+        """The per-drone θ in force now (a DroneParams)."""
+        return self._current
+
+    @property
+    def history(self) -> list[tuple[float, Params]]:
+        """Swarm-mean θ(t): ``(t_s, mean θ)`` from t0 and after every update."""
+        return self._history
+
+    @property
+    def drone_history(self) -> list[list[tuple[float, Params]]]:
+        """Per drone, its θ(t) as :attr:`AdaptiveController.history`."""
+        return [c.history for c in self.drones]
+
+    @property
+    def firings(self) -> list[RuleFiring]:
+        """Every drone's firings, in time, then drone, then table order."""
+        return self._firings
+
+    def target(self, profile: TerritoryProfile) -> Target:
+        """θ* of one profile (the policy is the same for every drone)."""
+        return self.drones[0].target(profile)
+
+    def update(self, t_s: float, profiles: list[TerritoryProfile]) -> Any:
+        """One adaptation cycle: drone i moves toward f(s_i(t)); returns the DroneParams."""
+        if len(profiles) != self.n:
+            raise ValueError(f"{len(profiles)} profiles for {self.n} drones")
+        thetas = []
+        for i, (ctl, prof) in enumerate(zip(self.drones, profiles, strict=True)):
+            before = len(ctl.firings)
+            thetas.append(ctl.update(t_s, prof))
+            self._firings.extend(
+                RuleFiring(f.t_s, f.rule, f.name, f.deltas, drone=i) for f in ctl.firings[before:]
+            )
+        self._current = self._drone_params.from_params(thetas)
+        self._history.append((float(t_s), self._current.swarm()))
+        return self._current
+
+    def to_json(self) -> dict[str, Any]:
+        """Configuration, every drone's record, firings with drone indices."""
+        first = self.drones[0]
+        return {
+            "mode": self.mode.value,
+            "alpha": first.alpha,
+            "t_r_cap_s": first.t_r_cap_s,
+            "max_shift_frac": first.max_shift_frac,
+            "baseline": self.baseline.to_json(),
+            "rules": [r.to_json() for r in first.rules],
+            "trajectory": [{"t_s": t, "theta": p.to_json()} for t, p in self._history],
+            "drones": [c._record.to_json() for c in self.drones],
+            "firings": [f.to_json() for f in self._firings],
+        }
+
+
 def make_controller(
-    mode: Mode | str, baseline: Params = BASELINE, **kwargs: Any
-) -> AdaptiveController | FixedController:
+    mode: Mode | str, baseline: Params = BASELINE, *, n_drones: int = 1, **kwargs: Any
+) -> AdaptiveController | FixedController | LocalAdaptiveController:
     """The controller of a mission in ``mode``; ``kwargs`` go to :class:`AdaptiveController`.
 
-    Mode "adaptive" adapts θ; every other mode ("fixed" and the baselines) flies θ₀
+    Mode "adaptive" adapts θ, "adaptive_local" adapts one θ per drone (``n_drones`` of
+    them, :class:`LocalAdaptiveController`); every other mode ("fixed" and the baselines) flies θ₀
     (:class:`FixedController`, which uses only ``t0_s`` and ignores adaptive options).
 
     Raises :class:`ScenarioError` (key ``mission.mode``) on an unknown mode.
@@ -492,5 +590,7 @@ def make_controller(
         ) from None
     if mode is Mode.ADAPTIVE:
         return AdaptiveController(baseline, **kwargs)
+    if mode is Mode.ADAPTIVE_LOCAL:
+        return LocalAdaptiveController(n_drones, baseline, **kwargs)
     # A scenario may carry adaptive options whatever its mode; the other modes ignore them.
     return FixedController(baseline, t0_s=kwargs.get("t0_s", 0.0))

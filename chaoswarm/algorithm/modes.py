@@ -14,3 +14,5 @@ class Mode(StrEnum):
     RANDOM = "random"  #: random-walk baseline
     LEVY = "levy"  #: Lévy-walk baseline
     FRONTIER = "frontier"  #: greedy nearest-frontier baseline
+    #: chaotic engine + one adaptive controller per drone on its neighbourhood's profile
+    ADAPTIVE_LOCAL = "adaptive_local"

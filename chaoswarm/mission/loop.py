@@ -36,10 +36,11 @@ from chaoswarm.mission.result import DroneSummary, MissionArrays, MissionResult
 from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
 
 if TYPE_CHECKING:  # the analyser and controller are imported lazily at run time
-    from chaoswarm.algorithm.analyser import TerritoryAnalyser
+    from chaoswarm.algorithm.analyser import LocalAnalyser, TerritoryAnalyser
     from chaoswarm.algorithm.controller import Controller
 
 log = logging.getLogger(__name__)
+_Z = [f.name for f in dataclasses.fields(Params)].index("z_cells")
 
 
 class Planner(Protocol):
@@ -76,7 +77,7 @@ def make_planner(
     safe_distance_inflation_m: float = 0.0,
 ) -> Planner:
     """The planner for ``mode``, with its own random stream."""
-    if mode in (Mode.ADAPTIVE, Mode.FIXED):
+    if mode in (Mode.ADAPTIVE, Mode.FIXED, Mode.ADAPTIVE_LOCAL):
         from chaoswarm.algorithm.engine import ChaoticEngine
 
         return ChaoticEngine(
@@ -107,6 +108,7 @@ class _Parts:
     controller: Controller
     planner: Planner
     nav_sigma_m: float
+    local: LocalAnalyser | None  #: per-drone windows (mode adaptive_local), else None
 
 
 def _build(
@@ -118,7 +120,7 @@ def _build(
     plant_factory: PlantFactory | None,
 ) -> _Parts:
     """Resolve the overrides and build grids, plant, analyser, controller and planner."""
-    from chaoswarm.algorithm.analyser import TerritoryAnalyser
+    from chaoswarm.algorithm.analyser import LocalAnalyser, TerritoryAnalyser
     from chaoswarm.algorithm.controller import make_controller
 
     mode = Mode(mode) if mode is not None else scenario.mission.mode
@@ -143,6 +145,12 @@ def _build(
         rules=rs.rules,
         t_r_cap_s=rs.t_r_cap_s,
         max_shift_frac=rs.max_shift_frac,
+        n_drones=setup.fleet.n,
+    )
+    local = (
+        LocalAnalyser(analyser, scenario.controller.local_window_m)
+        if mode is Mode.ADAPTIVE_LOCAL
+        else None
     )
     # The paper's remedy for positioning error: inflate SAFE_DISTANCE and z by 3σ of the nav solution.
     nav_sigma_m = float(plant_obj.nav_sigma_m)
@@ -150,7 +158,7 @@ def _build(
     planner = make_planner(mode, setup, claimed, seed, safe_distance_inflation_m=inflate_m)
     return _Parts(
         mode, kind, seed, setup, claimed, truth_grid, plant_obj, analyser, controller, planner,
-        nav_sigma_m,
+        nav_sigma_m, local,
     )  # fmt: skip
 
 
@@ -251,6 +259,7 @@ def run_mission(
     plant_obj = m.plant
     try:
         obs = plant_obj.observe()
+        last_pos = np.array(plant_obj.truth().pos_m[:, :2], dtype=np.float64)  # the launch
         track = _Track(
             n_ticks, mc.trajectory_every, radius, m.truth_grid, plant_obj.truth().pos_m[:, :2]
         )
@@ -261,7 +270,13 @@ def run_mission(
             if k == n_ticks:
                 break
             if k % adapt_every == 0:
-                theta = m.controller.update(t, m.analyser.profile(t))
+                if m.local is None:
+                    theta = m.controller.update(t, m.analyser.profile(t))
+                else:  # adaptive_local: each drone's window, at its last known position
+                    pos = np.asarray(obs.pos_m, dtype=np.float64)
+                    ok = np.all(np.isfinite(pos), axis=1) & obs.reporting
+                    last_pos[ok] = pos[ok]
+                    theta = m.controller.update(t, m.local.profiles(last_pos))
             if theta is not eng_src:  # θ changes only on an adaptation: inflate it once then
                 eng_src = theta
                 eng_theta = _inflated(theta, scenario, m)
@@ -283,6 +298,12 @@ def run_mission(
 def _inflated(theta: Params, scenario: Scenario, m: _Parts) -> Params:
     """θ for the planner: z grows by 3σ of the nav solution (in cells) when asked to."""
     if scenario.mission.nav_uncertainty_inflation and m.nav_sigma_m > 0:
+        if not isinstance(theta, Params):  # per-drone θ (DroneParams)
+            from chaoswarm.algorithm.engine.drone_params import DroneParams
+
+            v = theta.values.copy()
+            v[:, _Z] += 3 * m.nav_sigma_m / m.claimed.cell_size_m
+            return DroneParams(v)
         return dataclasses.replace(
             theta, z_cells=theta.z_cells + 3 * m.nav_sigma_m / m.claimed.cell_size_m
         )
@@ -303,7 +324,7 @@ def _assemble(
     mc = scenario.mission
     claimed, truth_grid, fleet = m.claimed, m.truth_grid, m.setup.fleet
     for f in m.controller.firings:
-        events.append(Event(f.t_s, "rule", None, {"rule": f.rule, "name": f.name}))
+        events.append(Event(f.t_s, "rule", f.drone, {"rule": f.rule, "name": f.name}))
     events.sort(key=lambda e: (e.t_s, e.kind, -1 if e.drone is None else e.drone))
     if truth_grid is not None:
         false_claimed = int(np.count_nonzero(claimed.scanned & ~truth_grid.scanned))
@@ -343,6 +364,7 @@ def _assemble(
         time_s=track.times,
         coverage_series=track.cov,
         theta_series=[{"t_s": float(t), **p.to_json()} for t, p in m.controller.history],
+        theta_drones=_theta_drones(m),
         events=tuple(events),
         drones=drones,
         extra=extra,
@@ -350,6 +372,16 @@ def _assemble(
         arrays=_arrays(m, track),
         series=series,
     )
+
+
+def _theta_drones(m: _Parts) -> list[dict[str, float]]:
+    """Per-drone θ(t) rows ``{t_s, drone, θ…}`` (mode adaptive_local; empty otherwise)."""
+    per = getattr(m.controller, "drone_history", None)
+    if per is None:
+        return []
+    return [
+        {"t_s": float(t), "drone": i, **p.to_json()} for i, hist in enumerate(per) for t, p in hist
+    ]
 
 
 def _arrays(m: _Parts, track: _Track) -> MissionArrays:

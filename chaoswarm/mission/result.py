@@ -86,6 +86,8 @@ class MissionResult:
     wall_time_s: float
     arrays: MissionArrays  #: grid, trajectories and outline for the plots
     series: dict[str, NDArray[np.float64]] = field(default_factory=dict)  #: plant series for plots
+    #: per-drone θ(t) rows {t_s, drone, θ…} (mode adaptive_local; empty in every other mode)
+    theta_drones: list[dict[str, float]] = field(default_factory=list)
 
     def event_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
@@ -121,6 +123,8 @@ class MissionResult:
             **{k: [float(v) for v in a] for k, a in self.series.items()},
         }
         out["theta"] = self.theta_series
+        if self.theta_drones:  # absent otherwise: the other modes' result.json is unchanged
+            out["theta_drones"] = self.theta_drones
         out["drones"] = [d.to_json() for d in self.drones]
         out["event_log"] = [e.to_json() for e in self.events]
         return out

@@ -222,6 +222,11 @@ class ControllerConfig:
     """
 
     rules: RuleSet = field(default_factory=default_rules)
+    #: mode adaptive_local: side W of each drone's square neighbourhood window, metres
+    local_window_m: float = 200.0
+
+    def __post_init__(self) -> None:
+        _positive("local_window_m", self.local_window_m, L.MAX_DISTANCE_M)
 
     @property
     def alpha(self) -> float:

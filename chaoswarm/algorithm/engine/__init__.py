@@ -60,6 +60,7 @@ from chaoswarm.algorithm.engine.area import AreaVector, LargestCluster, largest_
 from chaoswarm.algorithm.engine.chaos import logistic_orbit
 from chaoswarm.algorithm.engine.chaotic import ChaoticEngine
 from chaoswarm.algorithm.engine.chemistry import SwarmChemistry, neighbour_pairs, swarm_forces
+from chaoswarm.algorithm.engine.drone_params import DroneParams
 from chaoswarm.algorithm.engine.heading import smooth_heading, unit
 from chaoswarm.algorithm.engine.rays import RaySample, attractiveness, sample_rays
 from chaoswarm.algorithm.engine.selection import DirectionSelector
@@ -75,6 +76,7 @@ __all__ = [
     "AreaVector",
     "ChaoticEngine",
     "DirectionSelector",
+    "DroneParams",
     "EngineConstants",
     "EngineEvent",
     "EventKind",

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from chaoswarm.algorithm.engine.area import AreaVector
+from chaoswarm.algorithm.engine.drone_params import DroneParams
 from chaoswarm.algorithm.engine.values import (
     EngineConstants,
     EngineEvent,
@@ -167,7 +168,7 @@ class AntiJamming:
     def check(
         self,
         t: float,
-        theta: Params,
+        theta: Params | DroneParams,
         pos_m: NDArray[np.float64],
         active: NDArray[np.bool_],
         area: AreaVector,
@@ -208,7 +209,7 @@ class AntiJamming:
         self._reported_in_interval[:] = False
         return a
 
-    def _escape_stuck(self, t: float, theta: Params) -> None:
+    def _escape_stuck(self, t: float, theta: Params | DroneParams) -> None:
         """Send every judged drone with fewer than z unique cells in the window to an unscanned cell."""
         n = self.n
         keys = np.unique(np.concatenate(list(self._logs)))

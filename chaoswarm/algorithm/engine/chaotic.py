@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from chaoswarm.algorithm.engine.antijam import T_EPS_S, AntiJamming
 from chaoswarm.algorithm.engine.area import AreaVector
 from chaoswarm.algorithm.engine.chemistry import SwarmChemistry
+from chaoswarm.algorithm.engine.drone_params import DroneParams
 from chaoswarm.algorithm.engine.heading import smooth_heading, unit
 from chaoswarm.algorithm.engine.selection import DirectionSelector
 from chaoswarm.algorithm.engine.values import EngineConstants, EngineEvent, GoalKind, Redirect
@@ -131,7 +132,7 @@ class ChaoticEngine:
         return [e.to_event() for e in new]
 
     # --- the tick -----------------------------------------------------------------------------
-    def step(self, obs: Observation, theta: Params, dt_s: float) -> Commands:
+    def step(self, obs: Observation, theta: Params | DroneParams, dt_s: float) -> Commands:
         """One engine tick: observation + θ → heading / speed / altitude commands.
 
         Parameters
@@ -139,7 +140,8 @@ class ChaoticEngine:
         obs
             Reported telemetry; arrays (n,) / (n, 2).
         theta
-            The current θ.
+            The current θ: one for all drones, or one per drone (:class:`DroneParams`,
+            mode ``adaptive_local``).
         dt_s
             Tick length, s (dead reckoning of silent drones).
 
@@ -184,7 +186,7 @@ class ChaoticEngine:
 
     # --- internals ----------------------------------------------------------------------------
     def _ingest(
-        self, obs: Observation, theta: Params, dt_s: float
+        self, obs: Observation, theta: Params | DroneParams, dt_s: float
     ) -> tuple[NDArray[np.intp] | None, bool]:
         """Check ``obs`` and take in the reports; dead-reckon silent drones.
 
@@ -229,7 +231,7 @@ class ChaoticEngine:
         self._hdg_obs[rep] = hdg_obs[rep]
         return np.flatnonzero(rep), all_active
 
-    def _start(self, obs: Observation, theta: Params) -> None:
+    def _start(self, obs: Observation, theta: Params | DroneParams) -> None:
         self._started = True
         t = float(obs.t_s)
         pos = np.asarray(obs.pos_m, dtype=np.float64)
@@ -249,7 +251,7 @@ class ChaoticEngine:
     def _steer(
         self,
         upd: NDArray[np.intp] | None,
-        theta: Params,
+        theta: Params | DroneParams,
         own_cell: NDArray[np.int64],
         forces: tuple[NDArray[np.float64], ...],
     ) -> None:
@@ -267,7 +269,10 @@ class ChaoticEngine:
         else:
             u_ema, psi = self._u_ema[upd], self._psi[upd]
             cruise, vmax = self._cruise[upd], self._vmax[upd]
-        u_new, psi_new = smooth_heading(u_ema, psi_hat, psi, self.c.alpha_s, theta.psi_max_rad)
+        psi_max = theta.psi_max_rad
+        if upd is not None and isinstance(psi_max, np.ndarray):  # per-drone θ
+            psi_max = psi_max[upd]
+        u_new, psi_new = smooth_heading(u_ema, psi_hat, psi, self.c.alpha_s, psi_max)
         at_max = any_goal and self.c.goal_at_max_speed
         speed = np.where(in_goal, vmax, cruise) if at_max else cruise
         if upd is None:
@@ -280,7 +285,7 @@ class ChaoticEngine:
     def _desired_heading(
         self,
         upd: NDArray[np.intp] | None,
-        theta: Params,
+        theta: Params | DroneParams,
         sel: NDArray[np.float64],
         forces: tuple[NDArray[np.float64], ...],
         in_goal: NDArray[np.bool_] | None,
@@ -288,7 +293,10 @@ class ChaoticEngine:
         """ψ̂ (m,): the heading of u(θ*) plus the weighted forces (only separation in a goal)."""
         sep, coh, ali, leash = forces if upd is None else (f[upd] for f in forces)
         c = self.c
-        free_part = theta.xi * c.w_coh * coh + c.w_align * ali + c.w_leash * leash
+        xi = theta.xi
+        if isinstance(xi, np.ndarray):  # per-drone θ: ξ (n,) -> (m, 1)
+            xi = (xi if upd is None else xi[upd])[:, None]
+        free_part = xi * c.w_coh * coh + c.w_align * ali + c.w_leash * leash
         if in_goal is not None:  # during an escape/redirect only separation acts
             free_part = np.where(in_goal, 0.0, 1.0)[:, None] * free_part
         d_vec = unit(sel) + c.w_sep * sep + free_part

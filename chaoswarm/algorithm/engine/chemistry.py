@@ -260,7 +260,7 @@ class SwarmChemistry:
         active: NDArray[np.bool_],
         all_active: bool,
         safe_m: float,
-        s_max_cells: float,
+        s_max_cells: float | NDArray[np.float64],
     ) -> tuple[NDArray[np.float64], ...]:
         """Separation, cohesion, alignment and (EMA) leash for all drones, (n, 2) each.
 
@@ -303,11 +303,16 @@ class SwarmChemistry:
         return sep, coh, ali, self.leash.copy()
 
     def _update_leash(
-        self, pa: NDArray[np.float64], act: NDArray[np.intp] | None, s_max_cells: float
+        self,
+        pa: NDArray[np.float64],
+        act: NDArray[np.intp] | None,
+        s_max_cells: float | NDArray[np.float64],
     ) -> None:
         """EMA of a unit pull toward the swarm centroid, fed only beyond s_max (pa (m, 2), metres)."""
         to_c = np.add.reduce(pa, axis=0) / pa.shape[0] - pa  # the mean, as np.mean computes it
         dist = np.hypot(to_c[:, 0], to_c[:, 1])
+        if act is not None and isinstance(s_max_cells, np.ndarray):  # per-drone θ
+            s_max_cells = s_max_cells[act]
         out = dist > s_max_cells * self.cell_size_m
         beta = self.leash_alpha
         if np.count_nonzero(out):

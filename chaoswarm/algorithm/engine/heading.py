@@ -22,7 +22,7 @@ def smooth_heading(
     desired_rad: NDArray[np.float64],
     prev_rad: NDArray[np.float64],
     alpha_s: float,
-    psi_max_rad: float,
+    psi_max_rad: float | NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """EMA on the desired unit vector, then a turn clamped to ±ψ_max.
 
@@ -37,6 +37,8 @@ def smooth_heading(
         (n,) ψ̂, radians.
     prev_rad
         (n,) previous commanded heading, radians.
+    psi_max_rad
+        Turn limit per call, radians: a scalar or (n,) per drone.
 
     Returns
     -------

@@ -213,12 +213,13 @@ def attractiveness(
     entry_unscanned: NDArray[np.bool_],
     cand_rad: NDArray[np.float64],
     psi_rad: NDArray[np.float64],
-    b: float,
+    b: float | NDArray[np.float64],
     w_head: float,
 ) -> NDArray[np.float64]:
     """Eq. (3): a(k) = w_unscan(k) · b^{1[unscan(k)]} + w_head · cos(θ_k − ψ_i).
 
-    w_unscan, entry_unscanned, cand (n, K); psi (n,). Returns (n, K).
+    w_unscan, entry_unscanned, cand (n, K); psi (n,); b a scalar or (n, 1) per drone.
+    Returns (n, K).
     """
     return w_unscan * np.where(entry_unscanned, b, 1.0) + w_head * np.cos(
         cand_rad - np.asarray(psi_rad)[:, None]

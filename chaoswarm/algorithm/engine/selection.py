@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from chaoswarm.algorithm.engine.chaos import logistic_orbit
+from chaoswarm.algorithm.engine.drone_params import DroneParams
 from chaoswarm.algorithm.engine.rays import RayPlan, attractiveness, sample_planned_rays
 from chaoswarm.algorithm.engine.values import EngineConstants, GoalKind
 from chaoswarm.algorithm.params import Params
@@ -67,7 +68,7 @@ class DirectionSelector:
     def select(
         self,
         upd: NDArray[np.intp] | None,
-        theta: Params,
+        theta: Params | DroneParams,
         own_cell: NDArray[np.int64],
         psi_rad: NDArray[np.float64],
         pos_m: NDArray[np.float64],
@@ -87,7 +88,13 @@ class DirectionSelector:
             psi, pos, chaos, goal_k = psi_rad[upd], pos_m[upd], self.chaos_x[upd], goal[upd]
             plan = self.plan.subset(upd)
         m = psi.shape[0]
-        nd = theta.n_directions()
+        nd_all = theta.n_directions()
+        per_drone = isinstance(nd_all, np.ndarray)
+        if per_drone:  # DroneParams: every drone draws max n_d; the surplus is masked below
+            nd_i = nd_all if upd is None else nd_all[upd]
+            nd = int(nd_i.max())
+        else:
+            nd = nd_all
         u, x_new = logistic_orbit(chaos, nd, self._rng)  # (nd, m)
         if upd is None:
             self.chaos_x = x_new
@@ -96,7 +103,14 @@ class DirectionSelector:
         in_goal = goal_k != _GOAL_NONE
         cand = np.empty((m, nd + 2))
         cand[:, 0] = psi
-        cand[:, 2:] = psi[:, None] + TWO_PI * (_k_float(nd)[None, :] + u.T) / nd
+        if per_drone:
+            k = _k_float(nd)[None, :]
+            chaotic = psi[:, None] + TWO_PI * (k + u.T) / nd_i[:, None]
+            # A drone with n_d < max has copies of ψ (candidate 0) in the surplus slots:
+            # equal scores, and argmax keeps the first, so they never win.
+            cand[:, 2:] = np.where(k < nd_i[:, None], chaotic, psi[:, None])
+        else:
+            cand[:, 2:] = psi[:, None] + TWO_PI * (_k_float(nd)[None, :] + u.T) / nd
         c = self.c
         if np.count_nonzero(in_goal):
             pref = np.full(m, np.nan)
@@ -118,7 +132,10 @@ class DirectionSelector:
             cand[:, 1] = psi
             pref_term = None
         rays = sample_planned_rays(self.grid, plan, pos, cand, own_cell)
-        score = attractiveness(rays.w_unscan, rays.entry_unscanned, cand, psi, theta.b, c.w_head)
+        b = theta.b
+        if per_drone:
+            b = (b if upd is None else b[upd])[:, None]
+        score = attractiveness(rays.w_unscan, rays.entry_unscanned, cand, psi, b, c.w_head)
         if pref_term is not None:
             score = score + pref_term
         score = score - c.w_block * rays.blocked
