@@ -279,3 +279,17 @@ def test_default_rules_ship_in_the_package() -> None:
     )
     assert out.stdout.strip() == "9"
     assert isinstance(default_rules(), RuleSet)
+
+
+def test_cli_exits_2_with_one_line_on_a_bad_rules_file(tmp_path: Path, capsys) -> None:
+    from chaoswarm.app.cli import main
+
+    (tmp_path / "rules.toml").write_text(
+        default_rules().to_toml().replace("xi = -0.25", "xi = 0.5"), encoding="utf-8"
+    )
+    out = tmp_path / "out"
+    rc = main(["run", str(_scenario_with(tmp_path, 'rules = "rules.toml"')), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "rules.toml: rule[2].deltas.xi = 0.5: expected a negative number" in err[0]
+    assert not out.exists()

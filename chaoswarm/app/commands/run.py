@@ -13,7 +13,9 @@ from chaoswarm.app.outdir import check_default_parent, check_out, default_out, r
 
 def add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario")
-    p.add_argument("--mode", help="adaptive | fixed | lawnmower | random | levy | frontier")
+    p.add_argument(
+        "--mode", help="adaptive | fixed | lawnmower | random | levy | frontier | adaptive_local"
+    )
     p.add_argument("--plant", help="grid | physics")
     p.add_argument("--seed", type=nonneg_int)
     p.add_argument("--out", help="output folder (default: a fresh folder under runs/)")
@@ -150,9 +152,7 @@ def handle_analyze(args: argparse.Namespace) -> int:
         setup.territory, grid, slow_period_s=scenario.mission.slow_period_s
     )
     profile = analyser.profile(0.0)
-    ctl = AdaptiveController(
-        scenario.params, alpha=scenario.controller.alpha, t_r_cap_s=scenario.controller.t_r_cap_s
-    )
+    ctl = AdaptiveController.from_rule_set(scenario.controller.rules, scenario.params)
     target = ctl.target(profile)
     out = {
         "static": analyser.static.to_json(),
