@@ -446,31 +446,41 @@ class Tuner:
 
     # -- the study -------------------------------------------------------------------
     def _study(self) -> Any:
+        import numpy as np
         import optuna
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)
-        sampler = optuna.samplers.TPESampler(
-            seed=self.seed, constant_liar=True, n_startup_trials=10
+        storage = f"sqlite:///{self.out.resolve() / 'study.db'}"
+        study = optuna.create_study(
+            storage=storage, study_name=STUDY_NAME, direction="maximize", load_if_exists=True
         )
-        return optuna.create_study(
-            storage=f"sqlite:///{self.out.resolve() / 'study.db'}",
-            study_name=STUDY_NAME,
-            direction="maximize",
-            sampler=sampler,
-            load_if_exists=True,
+        # Seeded by the seed and the trials already there: a resumed run must not replay
+        # the first run's random start-up draws (that would repeat trials).
+        n = len(study.get_trials(deepcopy=False))
+        sub = int(np.random.SeedSequence([self.seed, n]).generate_state(1)[0])
+        study.sampler = optuna.samplers.TPESampler(
+            seed=sub, constant_liar=True, n_startup_trials=10
         )
+        return study
 
     @staticmethod
     def _recover(study: Any) -> int:
         """Trials left RUNNING by a kill: FAIL them and enqueue their parameters again."""
         from optuna.trial import TrialState
 
-        n = 0
+        n, full = 0, len(space())
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             params = {**dict(t.system_attrs.get("fixed_params", {})), **t.params}
             study.tell(t.number, state=TrialState.FAIL)
-            study.enqueue_trial(params, user_attrs={"retry_of": t.number}, skip_if_exists=False)
-            n += 1
+            # A trial killed before all its parameters were drawn never flew a mission:
+            # nothing is lost, the sampler draws afresh. Else the same table runs again.
+            if len(params) == full:
+                attrs = {
+                    "retry_of": t.number,
+                    **({"default": True} if t.user_attrs.get("default") else {}),
+                }
+                study.enqueue_trial(params, user_attrs=attrs, skip_if_exists=False)
+                n += 1
         if n:
             log.warning("%d trial(s) were left running by an interrupted run; enqueued again", n)
         return n
@@ -660,14 +670,15 @@ def render_report(res: TuneResult) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(out: Path, res: TuneResult) -> None:
+def write_outputs(out: Path, res: TuneResult, *, plots: bool = True) -> None:
     """rules.toml, report.md, summary.json, history.png and importances.png (derived files)."""
     from chaoswarm.core.files import write_json_atomic, write_text_atomic
 
     write_text_atomic(out / "rules.toml", res.best.to_toml(), overwrite=True)
     write_text_atomic(out / "report.md", render_report(res), overwrite=True)
     write_json_atomic(out / "summary.json", res.to_json(), overwrite=True)
-    _plots(out, res)
+    if plots:
+        _plots(out, res)
 
 
 def _plots(out: Path, res: TuneResult) -> None:

@@ -102,6 +102,7 @@ def add_tune(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=nonneg_int, default=0, help="TPE sampler seed")
     p.add_argument("--batch", type=pos_int, help="trials asked at once (default 4 per worker)")
     add_executor_options(p)
+    p.add_argument("--no-plots", action="store_true", help="skip history.png and importances.png")
     p.add_argument("--json", action="store_true")
 
 
@@ -132,12 +133,13 @@ def handle_tune(args: argparse.Namespace) -> int:
         **executor_kwargs(args),
     )
     res = tuner.run(args.budget, heldout, args.heldout_trials)
-    write_outputs(out, res)
+    write_outputs(out, res, plots=not args.no_plots)
     if args.json:
         print(json.dumps(res.to_json(), allow_nan=False))
     else:
         from chaoswarm.evaluation.tune import render_report
 
         sys.stdout.write(render_report(res).split("## Best table")[0])
-        print(f"wrote {out}/rules.toml, report.md, summary.json, history.png, importances.png")
+        plots = "" if args.no_plots else ", history.png, importances.png"
+        print(f"wrote {out}/rules.toml, report.md, summary.json{plots}")
     return 0
