@@ -586,6 +586,39 @@ class Tuner:
         return result
 
 
+def judge_rules(
+    maps: Sequence[Scenario],
+    tables: Mapping[str, RuleSet],
+    out_dir: Path,
+    *,
+    trials: int = 10,
+    mode: Mode = Mode.ADAPTIVE,
+    plant: PlantKind | None = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> dict[str, tuple[Judgement, dict[str, float]]]:
+    """Judge rule tables against fixed on ``maps`` (no study): name -> (verdict, firings).
+
+    The missions are cached in ``out_dir/runs`` like a study's, so a rerun flies only
+    what is missing.
+    """
+    t = Tuner(list(maps), out_dir, trials_per_map=trials, mode=mode, plant=plant, jobs=jobs,
+              scheduler=scheduler, progress=progress)  # fmt: skip
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    with _Lock(Path(out_dir)):
+        t.store = ResultStore(
+            Path(out_dir) / "runs",
+            fingerprint_of({"kind": "tune-rules-runs", "plant": t.plant.value}),
+            meta={"kind": "tune-rules-runs"},
+        )
+        out = {}
+        for name, rs in tables.items():
+            pairs, fired = t._pairs(maps, trials, rs)
+            out[name] = (judge(pairs), fired)
+    return out
+
+
 def _importances(study: Any) -> dict[str, float]:
     """fANOVA importances (seeded), or {} when the study is too small to say."""
     import optuna
@@ -719,6 +752,7 @@ __all__ = [
     "Tuner",
     "check_mode",
     "check_objective",
+    "judge_rules",
     "params_of",
     "render_report",
     "ruleset_from_params",
