@@ -237,7 +237,32 @@ def test_naming_a_rules_file_and_a_shorthand_is_an_error(tmp_path, controller, m
     (tmp_path / "r.toml").write_text(default_rules().to_toml(), encoding="utf-8")
     with pytest.raises(ScenarioError) as err:
         load_scenario(_scenario_with(tmp_path, controller, mission))
-    assert err.value.key == key and "names a rules file" in str(err.value)
+    assert err.value.key == key and "names a rule set" in str(err.value)
+
+
+def test_a_shorthand_equal_to_the_files_value_is_no_conflict(tmp_path: Path) -> None:
+    (tmp_path / "r.toml").write_text(default_rules().to_toml(), encoding="utf-8")
+    sc = load_scenario(
+        _scenario_with(tmp_path, 'rules = "r.toml"\nalpha = 0.35', "adapt_period_s = 5")
+    )
+    assert sc.controller.rules == default_rules()
+
+
+def test_scenario_json_round_trips_with_inline_rules(tmp_path: Path) -> None:
+    from chaoswarm.mission.scenario import scenario_from_dict
+
+    raw = _raw()
+    raw["rule"][2]["deltas"]["xi"] = -0.4
+    raw["adapt_period_s"] = 2.5
+    (tmp_path / "mine.toml").write_text(rules_from_dict(raw).to_toml(), encoding="utf-8")
+    sc = load_scenario(_scenario_with(tmp_path, 'rules = "mine.toml"'))
+    back = scenario_from_dict(sc.to_json())
+    assert back == sc and back.fingerprint() == sc.fingerprint()
+    doc = sc.to_json()
+    doc["controller"]["rules"]["rule"][2]["deltas"]["xi"] = 0.5
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(doc)
+    assert err.value.key == "controller.rules.rule[2].deltas.xi"
 
 
 def test_shorthands_change_the_default_rule_set() -> None:

@@ -25,7 +25,7 @@ from typing import Any
 
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, Params
-from chaoswarm.algorithm.rules import RuleSet, default_rules, load_rules
+from chaoswarm.algorithm.rules import RuleSet, default_rules, load_rules, rules_from_dict
 from chaoswarm.core import limits as L
 from chaoswarm.core.config import (
     AutopilotConfig,
@@ -676,19 +676,33 @@ def _controller_table(raw: dict[str, Any], source: str | None) -> dict[str, Any]
     }
     out = {k: v for k, v in table.items() if k not in ("alpha", "t_r_cap_s", "rules")}
     if "rules" in table:
-        name = table["rules"]
-        if not isinstance(name, str) or not name.strip():
-            raise ScenarioError("controller.rules", name, "a rules file path (TOML)")
-        for (sec, k), v in given.items():
+        spec = table["rules"]
+        if isinstance(spec, dict):  # the rules inline ([controller.rules]; Scenario.to_json)
+            try:
+                rs = rules_from_dict(spec)
+            except ScenarioError as e:
+                raise ScenarioError(f"controller.rules.{e.key}", e.value, e.allowed) from None
+            what = "controller.rules"
+        elif isinstance(spec, str) and spec.strip():
+            path = Path(spec)
+            if source and not path.is_absolute():
+                path = Path(source).parent / path
+            rs = load_rules(path)
+            what = "the rules file"
+        else:
             raise ScenarioError(
-                f"{sec}.{k}",
-                v,
-                f"no {k} when controller.rules names a rules file (set it in that file)",
+                "controller.rules", spec, "a rules file path (TOML) or a table of rules"
             )
-        path = Path(name)
-        if source and not path.is_absolute():
-            path = Path(source).parent / path
-        out["rules"] = load_rules(path)
+        for (sec, k), v in given.items():
+            # The same value is no conflict (a scenario's own JSON carries both); another is.
+            if isinstance(v, bool) or not isinstance(v, int | float) or v != getattr(rs, k):
+                raise ScenarioError(
+                    f"{sec}.{k}",
+                    v,
+                    f"no {k} when controller.rules names a rule set, or its value "
+                    f"{getattr(rs, k):g} (set it in {what})",
+                )
+        out["rules"] = rs
         return out
     if given:
         changes: dict[str, float] = {}
