@@ -30,11 +30,8 @@ from __future__ import annotations
 
 import logging
 import math
-import operator
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field, fields
-from enum import StrEnum
-from types import MappingProxyType
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -42,36 +39,40 @@ from numpy.typing import NDArray
 
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import BASELINE, BOUNDS_BY_SYMBOL, LOWER, SYMBOLS, UPPER, Params
+from chaoswarm.algorithm.rules import (
+    _INDEX,
+    _SYMBOL,
+    FIELD_NAMES,
+    PROFILE_METRICS,
+    Rule,
+    RuleSet,
+    _by_symbol,
+    default_rules,
+    to_config_units,
+)
+from chaoswarm.algorithm.rules import (
+    Condition as Condition,  # re-exported: the rule types used to live here
+)
+from chaoswarm.algorithm.rules import Op as Op
 from chaoswarm.algorithm.terrain_profile import TerritoryProfile
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
 
 log = logging.getLogger(__name__)
 
-#: Params field names in θ order.
-FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params))
-_INDEX: dict[str, int] = {name: i for i, name in enumerate(FIELD_NAMES)}
-_SYMBOL: dict[str, str] = {name: sym for sym, name in SYMBOLS.items()}
-_T_R = _INDEX["t_r_s"]
-
 #: Parameters that are counts in the paper; their target is rounded (step 6).
 INTEGRAL_FIELDS: tuple[str, ...] = ("z_cells", "n_d")
+_T_R = _INDEX["t_r_s"]
 
-#: The metrics of s(t) a rule condition may test (attributes of TerritoryProfile).
-PROFILE_METRICS: tuple[str, ...] = (
-    "kappa",
-    "rho_o",
-    "gamma",
-    "delta",
-    "phi",
-    "rho_r",
-    "C_u",
-    "beta",
-)
+# The one magnitude table lives in the shipped rules file (chaoswarm/algorithm/
+# default_rules.toml, justified entry by entry in docs/controller.md); these are its values.
+_DEFAULT = default_rules()
+RULES: tuple[Rule, ...] = _DEFAULT.rules
 
-#: Defaults (paper: α = 0.35, eq. (4) cap 3.0 s; ours: the composition cap).
-DEFAULT_ALPHA = 0.35
-DEFAULT_T_R_CAP_S = 3.0
-DEFAULT_MAX_SHIFT_FRAC = 0.30
+#: Defaults (paper: α = 0.35, eq. (4) cap 3.0 s; ours: the composition cap), from the file.
+DEFAULT_ALPHA = _DEFAULT.alpha
+DEFAULT_T_R_CAP_S = _DEFAULT.t_r_cap_s
+DEFAULT_MAX_SHIFT_FRAC = _DEFAULT.max_shift_frac
+DEFAULT_ADAPT_PERIOD_S = _DEFAULT.adapt_period_s
 
 #: Convergence toward a constant target (docs/controller.md): θ has *converged* once every
 #: parameter's remaining gap |θ* − θ| is at most 30 % of its initial gap, and has *settled*
@@ -82,188 +83,6 @@ CONVERGED_GAP_FRAC = 0.30
 SETTLED_GAP_FRAC = 0.20
 
 
-def to_config_units(name: str, value: float) -> float:
-    """A value of field ``name`` in config units (ψ_max in degrees, everything else as is)."""
-    return math.degrees(value) if name == "psi_max_rad" else float(value)
-
-
-def _by_symbol(values: Mapping[str, float]) -> dict[str, float]:
-    """Field-name mapping -> paper-symbol mapping in config units (for JSON)."""
-    return {_SYMBOL[k]: to_config_units(k, v) for k, v in values.items()}
-
-
-class Op(StrEnum):
-    """Comparison of a profile metric with a threshold."""
-
-    GT = ">"
-    GE = ">="
-    LT = "<"
-    LE = "<="
-
-
-_OP_FUNC: dict[Op, Callable[[float, float], bool]] = {
-    Op.GT: operator.gt,
-    Op.GE: operator.ge,
-    Op.LT: operator.lt,
-    Op.LE: operator.le,
-}
-
-
-@dataclass(frozen=True, slots=True)
-class Condition:
-    """``metric op threshold`` over a :class:`TerritoryProfile`, e.g. κ > 0.3."""
-
-    metric: str  #: one of PROFILE_METRICS
-    op: Op
-    threshold: float
-
-    def __post_init__(self) -> None:
-        if self.metric not in PROFILE_METRICS:
-            raise ScenarioError(
-                "controller.rule.condition.metric",
-                self.metric,
-                f"one of {', '.join(PROFILE_METRICS)}",
-            )
-        object.__setattr__(self, "op", Op(self.op))
-
-    def holds(self, profile: TerritoryProfile) -> bool:
-        """True when the condition holds on ``profile``."""
-        return bool(_OP_FUNC[self.op](getattr(profile, self.metric), self.threshold))
-
-    def __str__(self) -> str:
-        return f"{self.metric} {self.op.value} {self.threshold:g}"
-
-
-@dataclass(frozen=True, slots=True)
-class Rule:
-    """One row of Table 3 with our magnitudes.
-
-    Parameters
-    ----------
-    number
-        The rule's number in Table 3.
-    name
-        Short human name.
-    condition
-        When the rule fires.
-    deltas
-        Params field name -> additive delta from θ₀, internal units (ψ_max in rad,
-        s_max and z in cells, times in s).
-    only_if
-        Field name -> extra condition for that one delta (Rule 1's τ part: φ ≤ 0.7).
-    """
-
-    number: int
-    name: str
-    condition: Condition
-    deltas: Mapping[str, float]
-    only_if: Mapping[str, Condition] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        for name, value in self.deltas.items():
-            if name not in _INDEX:
-                raise ScenarioError(
-                    f"controller.rule{self.number}.deltas", name, f"one of {', '.join(FIELD_NAMES)}"
-                )
-            if not math.isfinite(value):
-                raise ScenarioError(
-                    f"controller.rule{self.number}.deltas.{name}", value, "a finite number"
-                )
-        for name in self.only_if:
-            if name not in self.deltas:
-                raise ScenarioError(
-                    f"controller.rule{self.number}.only_if", name, "a parameter the rule adjusts"
-                )
-        # Read-only views: the rule table is shared module state and must not be mutated.
-        object.__setattr__(self, "deltas", MappingProxyType(dict(self.deltas)))
-        object.__setattr__(self, "only_if", MappingProxyType(dict(self.only_if)))
-
-    def fires(self, profile: TerritoryProfile) -> bool:
-        """True when the rule's condition holds."""
-        return self.condition.holds(profile)
-
-    def effective_deltas(self, profile: TerritoryProfile) -> dict[str, float]:
-        """The deltas this rule contributes on ``profile`` once it fires (guards applied)."""
-        return {
-            name: value
-            for name, value in self.deltas.items()
-            if name not in self.only_if or self.only_if[name].holds(profile)
-        }
-
-    def to_json(self) -> dict[str, Any]:
-        """The rule in config units (ψ_max in degrees), by paper symbol."""
-        return {
-            "number": self.number,
-            "name": self.name,
-            "condition": str(self.condition),
-            "deltas": _by_symbol(self.deltas),
-            "only_if": {_SYMBOL[k]: str(c) for k, c in self.only_if.items()},
-        }
-
-
-# The one magnitude table. Justification per entry in docs/controller.md; each delta is
-# 10–30 % of its Table 2 range (b 4.5, ξ 1.7, τ 0.5, z 7, Δt_c 4.5, n_d 15, s_max 70,
-# t_r 12.5, T_v 4.5, ψ_max 25°) and below the 30 % composition cap.
-RULES: tuple[Rule, ...] = (
-    Rule(
-        1,
-        "concave pockets",
-        Condition("kappa", Op.GT, 0.3),
-        {"b": +0.8, "xi": +0.3, "tau": -0.08},
-        # Footnote of Table 3: Rule 1 lowers τ only while φ ≤ 0.7 (Rule 9 takes precedence).
-        only_if={"tau": Condition("phi", Op.LE, 0.7)},
-    ),
-    Rule(
-        2,
-        "dense obstacles",
-        Condition("rho_o", Op.GT, 0.1),
-        {"z_cells": +2.0, "dt_c_s": -1.0, "n_d": +4.0},
-    ),
-    Rule(
-        3,
-        "narrow corridors",
-        Condition("gamma", Op.LT, 0.5),
-        {"xi": -0.25, "s_max_cells": -10.0},
-    ),
-    Rule(
-        4,
-        "late coverage",
-        Condition("phi", Op.GT, 0.7),
-        {"T_v_s": -0.5, "b": +0.6},
-    ),
-    Rule(
-        5,
-        "fragmented remainder",
-        Condition("C_u", Op.GT, 3),
-        {"t_r_s": -1.5},
-    ),
-    Rule(
-        6,
-        "redundant scanning",
-        Condition("rho_r", Op.GT, 0.25),
-        {"b": +0.6, "t_r_s": -1.25, "T_v_s": -0.5},
-    ),
-    Rule(
-        7,
-        "boundary pressure",
-        Condition("beta", Op.GT, 0.6),
-        {"s_max_cells": +15.0, "xi": -0.2, "t_r_s": -1.25},
-    ),
-    Rule(
-        8,
-        "sparse envelope",
-        Condition("delta", Op.LT, 0.7),
-        {"psi_max_rad": math.radians(5.0), "n_d": +3.0},
-    ),
-    Rule(
-        9,
-        "late stuck threshold",
-        Condition("phi", Op.GT, 0.5),
-        {"tau": +0.10},
-    ),
-)
-
-
 @dataclass(frozen=True, slots=True)
 class RuleFiring:
     """Rule ``rule`` fired at ``t_s`` and contributed ``deltas`` (field name -> internal units)."""
@@ -272,15 +91,19 @@ class RuleFiring:
     rule: int
     name: str
     deltas: dict[str, float]
+    drone: int | None = None  #: the drone whose neighbourhood fired it (adaptive_local)
 
     def to_json(self) -> dict[str, Any]:
         """By paper symbol, ψ_max in degrees."""
-        return {
+        out: dict[str, Any] = {
             "t_s": self.t_s,
             "rule": self.rule,
             "name": self.name,
             "deltas": _by_symbol(self.deltas),
         }
+        if self.drone is not None:
+            out["drone"] = self.drone
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -498,6 +321,21 @@ class AdaptiveController(_Recorded):
         self._current = baseline
         self._record = _Record(t0_s, baseline)
 
+    @classmethod
+    def from_rule_set(
+        cls, rule_set: RuleSet, baseline: Params = BASELINE, *, t0_s: float = 0.0
+    ) -> AdaptiveController:
+        """The controller of a :class:`~chaoswarm.algorithm.rules.RuleSet` (its rules, α,
+        eq. (4) cap and composition fraction; T_adapt is the mission loop's)."""
+        return cls(
+            baseline,
+            alpha=rule_set.alpha,
+            rules=rule_set.rules,
+            t_r_cap_s=rule_set.t_r_cap_s,
+            max_shift_frac=rule_set.max_shift_frac,
+            t0_s=t0_s,
+        )
+
     # -- state ---------------------------------------------------------------------------
     @property
     def current(self) -> Params:
@@ -640,12 +478,106 @@ class FixedController(_Recorded):
         }
 
 
+class LocalAdaptiveController:
+    """Mode "adaptive_local": one :class:`AdaptiveController` per drone, fed its window's s(t).
+
+    Every drone's θ follows its own neighbourhood (``LocalAnalyser.profiles``); the
+    engine receives them stacked as a :class:`~chaoswarm.algorithm.engine.DroneParams`.
+    :attr:`history` is the swarm-mean θ(t) (what the swarm-level fields fly);
+    :attr:`drone_history` holds every drone's own θ(t) and :attr:`firings` every drone's
+    firings, each with its drone index.
+
+    Parameters
+    ----------
+    n
+        Number of drones.
+    baseline, kwargs
+        θ₀ and the options of :class:`AdaptiveController` (the same for every drone).
+    """
+
+    mode = Mode.ADAPTIVE_LOCAL
+
+    def __init__(self, n: int, baseline: Params = BASELINE, **kwargs: Any) -> None:
+        from chaoswarm.algorithm.engine.drone_params import DroneParams
+
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ScenarioError("fleet", n, "at least one drone")
+        self._drone_params = DroneParams
+        self.drones: tuple[AdaptiveController, ...] = tuple(
+            AdaptiveController(baseline, **kwargs) for _ in range(n)
+        )
+        self.baseline = self.drones[0].baseline
+        self._current = DroneParams.from_params([baseline] * n)
+        t0 = kwargs.get("t0_s", 0.0)
+        self._history: list[tuple[float, Params]] = [(float(t0), self._current.swarm())]
+        self._firings: list[RuleFiring] = []
+
+    @property
+    def n(self) -> int:
+        return len(self.drones)
+
+    @property
+    def current(self) -> Any:
+        """The per-drone θ in force now (a DroneParams)."""
+        return self._current
+
+    @property
+    def history(self) -> list[tuple[float, Params]]:
+        """Swarm-mean θ(t): ``(t_s, mean θ)`` from t0 and after every update."""
+        return self._history
+
+    @property
+    def drone_history(self) -> list[list[tuple[float, Params]]]:
+        """Per drone, its θ(t) as :attr:`AdaptiveController.history`."""
+        return [c.history for c in self.drones]
+
+    @property
+    def firings(self) -> list[RuleFiring]:
+        """Every drone's firings, in time, then drone, then table order."""
+        return self._firings
+
+    def target(self, profile: TerritoryProfile) -> Target:
+        """θ* of one profile (the policy is the same for every drone)."""
+        return self.drones[0].target(profile)
+
+    def update(self, t_s: float, profiles: list[TerritoryProfile]) -> Any:
+        """One adaptation cycle: drone i moves toward f(s_i(t)); returns the DroneParams."""
+        if len(profiles) != self.n:
+            raise ValueError(f"{len(profiles)} profiles for {self.n} drones")
+        thetas = []
+        for i, (ctl, prof) in enumerate(zip(self.drones, profiles, strict=True)):
+            before = len(ctl.firings)
+            thetas.append(ctl.update(t_s, prof))
+            self._firings.extend(
+                RuleFiring(f.t_s, f.rule, f.name, f.deltas, drone=i) for f in ctl.firings[before:]
+            )
+        self._current = self._drone_params.from_params(thetas)
+        self._history.append((float(t_s), self._current.swarm()))
+        return self._current
+
+    def to_json(self) -> dict[str, Any]:
+        """Configuration, every drone's record, firings with drone indices."""
+        first = self.drones[0]
+        return {
+            "mode": self.mode.value,
+            "alpha": first.alpha,
+            "t_r_cap_s": first.t_r_cap_s,
+            "max_shift_frac": first.max_shift_frac,
+            "baseline": self.baseline.to_json(),
+            "rules": [r.to_json() for r in first.rules],
+            "trajectory": [{"t_s": t, "theta": p.to_json()} for t, p in self._history],
+            "drones": [c._record.to_json() for c in self.drones],
+            "firings": [f.to_json() for f in self._firings],
+        }
+
+
 def make_controller(
-    mode: Mode | str, baseline: Params = BASELINE, **kwargs: Any
-) -> AdaptiveController | FixedController:
+    mode: Mode | str, baseline: Params = BASELINE, *, n_drones: int = 1, **kwargs: Any
+) -> AdaptiveController | FixedController | LocalAdaptiveController:
     """The controller of a mission in ``mode``; ``kwargs`` go to :class:`AdaptiveController`.
 
-    Mode "adaptive" adapts θ; every other mode ("fixed" and the baselines) flies θ₀
+    Mode "adaptive" adapts θ, "adaptive_local" adapts one θ per drone (``n_drones`` of
+    them, :class:`LocalAdaptiveController`); every other mode ("fixed" and the baselines) flies θ₀
     (:class:`FixedController`, which uses only ``t0_s`` and ignores adaptive options).
 
     Raises :class:`ScenarioError` (key ``mission.mode``) on an unknown mode.
@@ -658,5 +590,7 @@ def make_controller(
         ) from None
     if mode is Mode.ADAPTIVE:
         return AdaptiveController(baseline, **kwargs)
+    if mode is Mode.ADAPTIVE_LOCAL:
+        return LocalAdaptiveController(n_drones, baseline, **kwargs)
     # A scenario may carry adaptive options whatever its mode; the other modes ignore them.
     return FixedController(baseline, t0_s=kwargs.get("t0_s", 0.0))

@@ -21,6 +21,8 @@ MARKERS = {
     "flight-test": "flight_test.json",
     "power-curve": "power_curve.json",
     "experiment": "trials.csv",
+    "maps": "maps.csv",
+    "tune-rules": "tune.json",
 }
 #: Where a command writes when no ``--out`` is given.
 DEFAULT_PARENT = Path("runs")

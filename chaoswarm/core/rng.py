@@ -23,6 +23,7 @@ class Stream(IntEnum):
     GA = 6
     START = 7
     BASELINE = 8
+    MAPS = 10  #: generated territories (chaoswarm.mission.maps)
 
 
 def rng_for(seed: int, stream: Stream, *index: int) -> np.random.Generator:
