@@ -212,3 +212,205 @@ def air_velocity_from_thrust(
     d_norm = np.hypot(d[:, 0], d[:, 1])
     v_air = d / np.sqrt(drag_coeff_xy_n_per_mps2 * np.maximum(d_norm, 1e-300))[:, None]
     return v_air, d_norm >= min_drag_n
+
+
+class ScaledWindEstimator:
+    """Kalman filter for the wind *and* an air-speed scale at each of n drones.
+
+    The drag law the autopilot inverts has the nominal drag per mass β₀ = c₀ / m₀; the
+    true drone has β = c / m (``physics.model_mismatch``). Inverting D = β |v| v with β₀
+    gives u = v_air √(β / β₀): the air velocity scaled by an unknown θ⁻¹ = √(β / β₀). So
+    (per drone, textbook symbols)::
+
+        x = [w_e, w_n, θ]               wind, m/s, and the air-speed scale (1 = nominal)
+        x_k = x_{k-1} + q_k             Q = Δt diag(q, q, q_θ)
+        z_k = H_k x_k + r_k             z = v_ground,   H_k = [I | u_k],   R = r I
+
+    linear in x, with a time-varying H (the nominal-drag air velocity u_k of the fix): a
+    plain Kalman filter, no linearisation. θ is observable whenever u turns (the swarm
+    turns all the time); flown straight, the wind along u and θ trade off and the prior
+    θ ~ N(1, p0_scale) holds them. With θ fixed at 1 (p0_scale → 0) it is
+    :class:`WindEstimator`.
+
+    The default ``Backend.VECTORISED`` runs the equations over drones with the Joseph
+    update; ``Backend.FILTERPY`` one ``filterpy.kalman.KalmanFilter`` per drone (reference).
+
+    Parameters
+    ----------
+    n
+        Number of drones.
+    dt_s
+        Interval between :meth:`update` calls, s.
+    q, r, p0
+        As :class:`WindEstimator`: wind random walk (m/s)²/s, measurement variance
+        (m/s)², initial wind variance (m/s)².
+    q_scale
+        Random-walk intensity of θ, 1/s (a constant parameter: small).
+    p0_scale
+        Initial variance of θ (θ₀ = 1).
+    backend
+        :class:`Backend`.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        dt_s: float,
+        q: float,
+        r: float,
+        p0: float = 25.0,
+        q_scale: float = 1e-5,
+        p0_scale: float = 0.04,
+        backend: Backend = Backend.VECTORISED,
+    ) -> None:
+        for key, val in (
+            ("dt_s", dt_s), ("q", q), ("r", r), ("p0", p0),
+            ("q_scale", q_scale), ("p0_scale", p0_scale),
+        ):  # fmt: skip
+            if not (math.isfinite(val) and val > 0):
+                raise ValueError(f"ScaledWindEstimator {key} = {val!r}: expected a number > 0")
+        if n < 1:
+            raise ValueError(f"ScaledWindEstimator n = {n!r}: expected >= 1")
+        self.n, self.dt_s, self.r = n, dt_s, r
+        self.backend = Backend(backend)
+        self._q = dt_s * np.diag([q, q, q_scale])
+        self._r = r * np.eye(2)
+        self._x = np.zeros((n, 3))
+        self._x[:, 2] = 1.0
+        self._p = np.broadcast_to(np.diag([p0, p0, p0_scale]), (n, 3, 3)).copy()
+        self._filters: list[KalmanFilter] = []
+        if self.backend is Backend.FILTERPY:
+            for i in range(n):
+                kf = KalmanFilter(dim_x=3, dim_z=2)
+                kf.x = self._x[i].reshape(3, 1).copy()
+                kf.F = np.eye(3)
+                kf.Q = self._q.copy()
+                kf.R = self._r.copy()
+                kf.P = self._p[i].copy()
+                self._filters.append(kf)
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """(n, 3) [w_e, w_n, θ] (a copy)."""
+        if self._filters:
+            return np.array([kf.x[:, 0] for kf in self._filters])
+        return self._x.copy()
+
+    @property
+    def estimate_mps(self) -> NDArray[np.float64]:
+        """(n, 2) wind estimate (east, north), m/s (a copy)."""
+        return self.state[:, :2]
+
+    @property
+    def airspeed_scale(self) -> NDArray[np.float64]:
+        """(n,) θ: true air speed / nominal-drag air speed (1 = the nominal drag per mass)."""
+        return self.state[:, 2]
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """(n, 3, 3) covariance of [w_e, w_n, θ] (a copy)."""
+        if self._filters:
+            return np.array([kf.P for kf in self._filters])
+        return self._p.copy()
+
+    def crab_angle_rad(
+        self, track_rad: NDArray[np.float64], ground_speed_mps: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """(n,) crab angle wrap(heading - track) that the current estimate calls for."""
+        _, heading = crab_compensate(track_rad, ground_speed_mps, self.estimate_mps)
+        return wrap_angle(heading - np.asarray(track_rad, dtype=np.float64))
+
+    def update(
+        self,
+        v_ground_mps: NDArray[np.float64],
+        v_air_mps: NDArray[np.float64],
+        valid: NDArray[np.bool_] | None = None,
+    ) -> None:
+        """One predict + (where valid) update step.
+
+        Parameters
+        ----------
+        v_ground_mps
+            (n, 2) measured ground velocity (east, north), m/s.
+        v_air_mps
+            (n, 2) air velocity inverted with the *nominal* drag per mass (u), m/s.
+        valid
+            (n,) bool; drones with False only predict.
+        """
+        ok = np.ones(self.n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+        z = np.asarray(v_ground_mps, dtype=np.float64)[:, :2]
+        u = np.asarray(v_air_mps, dtype=np.float64)[:, :2]
+        if z.shape != (self.n, 2) or u.shape != (self.n, 2) or ok.shape != (self.n,):
+            raise ValueError(f"expected (n, 2) velocities and (n,) valid with n = {self.n}")
+        h = np.zeros((self.n, 2, 3))
+        h[:, 0, 0] = h[:, 1, 1] = 1.0
+        h[:, :, 2] = u
+        if self._filters:
+            for kf, zi, hi, oki in zip(self._filters, z, h, ok, strict=True):
+                kf.predict()
+                if oki:
+                    kf.update(zi.reshape(2, 1), H=hi)
+            return
+        p = self._p + self._q  # predict: x⁻ = x, P⁻ = P + Q
+        if not ok.any():
+            self._p = p
+            return
+        x = self._x
+        ph = np.einsum("nij,nkj->nik", p, h)  # P⁻ Hᵀ, (n, 3, 2)
+        s = np.einsum("nij,njk->nik", h, ph) + self._r  # H P⁻ Hᵀ + R, (n, 2, 2)
+        k = np.einsum("nij,njk->nik", ph, np.linalg.inv(s))  # (n, 3, 2)
+        innov = z - np.einsum("nij,nj->ni", h, x)
+        x_new = x + np.einsum("nij,nj->ni", k, innov)
+        a = np.eye(3) - np.einsum("nij,njk->nik", k, h)  # I − K H
+        p_new = np.einsum("nij,njk,nlk->nil", a, p, a) + self.r * np.einsum("nij,nkj->nik", k, k)
+        self._x = np.where(ok[:, None], x_new, x)
+        self._p = np.where(ok[:, None, None], p_new, p)
+
+
+def air_velocity_from_specific_force(
+    thrust_world_n: NDArray[np.float64],
+    accel_mps2: NDArray[np.float64],
+    drag_per_mass_per_m: float,
+    gravity_mps2: float,
+    min_airspeed_mps: float = 0.0,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Air velocity from the horizontal balance per unit mass, free of thrust and mass scale.
+
+    The true thrust is s T_cmd (s: the unknown kf and mass ratio); the vertical balance in
+    level flight gives s / m = (a_z + g) / T_z, so the drag per mass is
+    d := T_xy (a_z + g) / T_z − a_xy = β |v_air| v_air ⇒ v_air = d / √(β |d|), with β the
+    *nominal* c / m (its error is the air-speed scale of :class:`ScaledWindEstimator`).
+    Vertical drag is neglected (level flight).
+
+    Parameters
+    ----------
+    thrust_world_n
+        (n, 3) commanded thrust in the world frame, N.
+    accel_mps2
+        (n, 3) measured acceleration, m/s².
+    drag_per_mass_per_m
+        β = c_xy / m of the nominal airframe, 1/m (> 0).
+    gravity_mps2
+        g, m/s².
+    min_airspeed_mps
+        Air speeds below this are flagged invalid (drag too small to resolve).
+
+    Returns
+    -------
+    v_air
+        (n, 2) air-relative velocity at the nominal β, m/s.
+    valid
+        (n,) True where the air speed is at least ``min_airspeed_mps`` and T_z > 0.
+    """
+    if not drag_per_mass_per_m > 0:
+        raise ValueError("air_velocity_from_specific_force needs a drag per mass > 0")
+    t = np.asarray(thrust_world_n, dtype=np.float64)
+    a = np.asarray(accel_mps2, dtype=np.float64)
+    tz = t[:, 2]
+    up = tz > 0
+    scale = np.where(up, (a[:, 2] + gravity_mps2) / np.where(up, tz, 1.0), 0.0)
+    d = t[:, :2] * scale[:, None] - a[:, :2]
+    d_norm = np.hypot(d[:, 0], d[:, 1])
+    v_air = d / np.sqrt(drag_per_mass_per_m * np.maximum(d_norm, 1e-300))[:, None]
+    speed = np.hypot(v_air[:, 0], v_air[:, 1])
+    return v_air, up & (speed >= min_airspeed_mps)

@@ -1,8 +1,13 @@
 """The fleet's onboard flight control: one vectorised cascade per airframe model, and the
 wind estimators.
 
-:class:`autopilot.wind_estimator.WindEstimator` is fed z = v_ground,nav − v_air, v_air
-inverted from the thrust/drag balance; it updates once per new GNSS fix (the only new
+Everything here knows only the *nominal* airframes (the bodies fly the drawn ones of
+``physics.model_mismatch``, :func:`sim3d.plant.draw_true_airframes`).
+:class:`autopilot.wind_estimator.ScaledWindEstimator` is fed the GNSS ground velocity and
+u, the air velocity inverted from the horizontal balance per unit mass with the nominal
+drag per mass (:func:`~autopilot.wind_estimator.air_velocity_from_specific_force`: the
+thrust and mass scale cancel); it estimates the wind and an air-speed scale θ that absorbs
+the drag-per-mass error. It updates once per new GNSS fix (the only new
 information about v_ground; at the autopilot rate for a ``perfect`` receiver). The
 cascade turns the ground track to fly into a yaw setpoint with the crab angle and feeds
 drag forward on the air velocity; with ``autopilot.crab_compensation = false`` it takes
@@ -18,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, CascadeState, EstimatedState
-from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
+from autopilot.wind_estimator import ScaledWindEstimator, air_velocity_from_specific_force
 from chaoswarm.core.airframes import G_MPS2, Airframe
 from chaoswarm.core.fleet import Fleet
 
@@ -26,11 +31,25 @@ from .flight_test import designed_gains
 from .navigation import Navigation, TrueState
 from .vehicle_adapter import vehicle_params
 
-__all__ = ["WIND_MIN_AIRSPEED_MPS", "WIND_Q", "WIND_R", "Autopilots"]
+__all__ = [
+    "WIND_MAX_ACCEL_MPS2",
+    "WIND_MIN_AIRSPEED_MPS",
+    "WIND_P0_SCALE",
+    "WIND_Q",
+    "WIND_Q_SCALE",
+    "WIND_R",
+    "Autopilots",
+]
 
 WIND_Q = 0.05  #: wind random-walk intensity of the estimator, (m/s)²/s
 WIND_R = 1.0  #: variance of z = v_ground − v_air, (m/s)²
 WIND_MIN_AIRSPEED_MPS = 1.0  #: below this airspeed the drag is too small to invert
+#: prior variance of the air-speed scale θ: σ 0.2 covers θ = √(β₀/β) for ±30 % in c and m
+WIND_P0_SCALE = 0.04
+WIND_Q_SCALE = 1e-5  #: θ's random walk, 1/s (a constant of the airframe)
+#: the drag balance is read only in near-steady flight: above this horizontal acceleration
+#: the commanded thrust leads the rotors' (motor lag) and θ would learn the lag, m/s²
+WIND_MAX_ACCEL_MPS2 = 1.0
 
 
 @dataclass(slots=True)
@@ -42,9 +61,7 @@ class _Group:
     n_rotors: int
     cascade: Cascade
     state: CascadeState | None
-    mass_kg: float
-    drag_xy: float
-    min_drag_n: float
+    drag_per_mass: float  #: nominal β = c_xy / m, 1/m
 
 
 class Autopilots:
@@ -87,15 +104,14 @@ class Autopilots:
             cascade = Cascade.build(vehicle_params(af), designed_gains(model, autopilot_hz), config)
             idx: NDArray[np.intp] | slice = slice(None) if len(models) == 1 else members
             self.rotor_cmd[members, : af.n_rotors] = cascade.hover_rotor_speed_radps(members.size)
-            drag = af.drag_coeff_xy_n_per_mps2
-            min_drag = drag * WIND_MIN_AIRSPEED_MPS**2
-            self.groups.append(
-                _Group(model, idx, af.n_rotors, cascade, None, af.mass_kg, drag, min_drag)
-            )
+            beta = af.drag_coeff_xy_n_per_mps2 / af.mass_kg
+            self.groups.append(_Group(model, idx, af.n_rotors, cascade, None, beta))
         self.thrust_world = np.zeros((n, 3))  #: (n, 3) commanded thrust (world frame), N
         self.thrust_world[:, 2] = [af.mass_kg * G_MPS2 for af in airframes]
         self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
-        self.estimator = WindEstimator(n, fix_period_s, q=WIND_Q, r=WIND_R)
+        self.estimator = ScaledWindEstimator(
+            n, fix_period_s, q=WIND_Q, r=WIND_R, q_scale=WIND_Q_SCALE, p0_scale=WIND_P0_SCALE
+        )
         self._prev_vel = np.zeros((n, 3))
         #: the (track, speed) flown after the guards, (n,) rad and m/s
         self.fly_track, self.fly_speed = np.zeros(n), np.zeros(n)
@@ -125,14 +141,15 @@ class Autopilots:
             v_air = np.zeros((n, 2))
             ok = np.zeros(n, dtype=bool)
             for g in self.groups:
-                v_air[g.idx], ok[g.idx] = air_velocity_from_thrust(
+                v_air[g.idx], ok[g.idx] = air_velocity_from_specific_force(
                     self.thrust_world[g.idx],
                     accel[g.idx],
-                    g.mass_kg,
-                    g.drag_xy,
-                    min_drag_n=g.min_drag_n,
+                    g.drag_per_mass,
+                    G_MPS2,
+                    min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
                 )
-            valid = ok & nav.fresh & alive
+            steady = np.hypot(accel[:, 0], accel[:, 1]) < WIND_MAX_ACCEL_MPS2
+            valid = ok & nav.fresh & alive & steady
             self.estimator.update(nav.vel[:, :2], v_air, valid)
             nav.fresh[:] = False
             nav.any_fresh = False

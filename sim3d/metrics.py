@@ -10,6 +10,10 @@ command after the guards) and the true ground track, *counted* while flying, fas
 *steady flight* also the command held within :data:`TRACK_HELD_DEG` for
 :data:`TRACK_HELD_S` and the true acceleration below :data:`TRACK_STEADY_ACCEL_MPS2`
 (the bias the wind leaves, which is what crab compensation is for).
+
+Closest approach (``min_separation_m``): the smallest true 3-D distance between the
+centres of two flying drones at any tick boundary (:func:`min_pair_distance`; sampled at
+the mission tick, so between two ticks a pair closing at v can come up to v·tick/2 closer).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 __all__ = [
     "TRACK_MIN_SPEED_MPS",
@@ -27,6 +32,7 @@ __all__ = [
     "TickLog",
     "TickSample",
     "flight_metrics",
+    "min_pair_distance",
     "series",
     "track_errors",
     "window_stats",
@@ -53,6 +59,7 @@ class TickSample:
     wind_true: NDArray[np.float64]  #: (n, 2) wind at the drones, m/s
     reporting: NDArray[np.bool_]  #: (n,) a usable report reached the ground this tick
     report_err: NDArray[np.float64]  #: (n,) |reported − true| position, m
+    min_sep: float = math.inf  #: smallest true distance between two flying drones, m
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,6 +77,7 @@ class TickLog:
     wind_true: NDArray[np.float64]
     reporting: NDArray[np.bool_]
     report_err: NDArray[np.float64]
+    min_sep: NDArray[np.float64]  #: (T,) inf where fewer than two drones flew
 
     @classmethod
     def of(cls, samples: Sequence[TickSample]) -> TickLog:
@@ -77,6 +85,26 @@ class TickLog:
         return cls(
             **{f.name: np.asarray([getattr(s, f.name) for s in samples]) for f in fields(cls)}
         )
+
+
+def min_pair_distance(pos_m: NDArray[np.float64], flying: NDArray[np.bool_]) -> float:
+    """Smallest distance between two flying drones, m (inf if fewer than two fly).
+
+    Parameters
+    ----------
+    pos_m
+        (n, 3) true positions, m.
+    flying
+        (n,) bool, which drones count.
+    """
+    pts = np.asarray(pos_m, dtype=np.float64)[np.asarray(flying, dtype=bool)]
+    if pts.shape[0] < 2:
+        return math.inf
+    if pts.shape[0] <= 64:  # small fleets: all pairs at once
+        d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+        return float(d[np.triu_indices(pts.shape[0], 1)].min())
+    dist, _ = cKDTree(pts).query(pts, k=2)  # nearest other drone of each, O(n log n)
+    return float(dist[:, 1].min())
 
 
 def track_errors(
@@ -150,8 +178,10 @@ def flight_metrics(log: TickLog, t_end_s: float) -> dict[str, float]:
     ``wind_estimate_error_mps``: RMS |ŵ − w| at the flying drones over the second half of
     the mission; ``track_error_deg`` (steady flight) and ``track_error_all_deg`` (every
     counted sample) with their sample counts; ``reporting_fraction`` (reporting ticks /
-    flying ticks) and ``report_error_m_mean`` / ``_p95`` at the reporting ticks. A figure
-    with no sample is 0 (its count says so).
+    flying ticks) and ``report_error_m_mean`` / ``_p95`` at the reporting ticks;
+    ``min_separation_m``, the closest approach of two flying drones over the mission, with
+    ``min_separation_samples`` (ticks with at least two flying). A figure with no sample is
+    0 (its count says so).
     """
     err, sel, steady = track_errors(log)
     # Wind estimate against the wind the physics applied at each flying drone.
@@ -162,6 +192,8 @@ def flight_metrics(log: TickLog, t_end_s: float) -> dict[str, float]:
     rep = log.reporting & log.alive
     rep_err = log.report_err[rep]
     n_alive = int(log.alive.sum())
+    sep = log.min_sep
+    n_sep = int(np.isfinite(sep).sum())
     return {
         "wind_estimate_error_mps": float(wind_err),
         "track_error_deg": _rms(err[steady]),
@@ -171,6 +203,8 @@ def flight_metrics(log: TickLog, t_end_s: float) -> dict[str, float]:
         "reporting_fraction": float(rep.sum() / n_alive) if n_alive else 0.0,
         "report_error_m_mean": float(rep_err.mean()) if rep_err.size else 0.0,
         "report_error_m_p95": float(np.percentile(rep_err, 95)) if rep_err.size else 0.0,
+        "min_separation_m": float(sep[np.isfinite(sep)].min()) if n_sep else 0.0,
+        "min_separation_samples": n_sep,
     }
 
 

@@ -118,17 +118,28 @@ the bias the wind leaves, which is what crab compensation is for), ``track_error
 (the same over every counted sample, turns included), ``rtf``, ``energy_wh``, the link
 figures, ``guard_steps``, ``geofence_steps``, ``max_outside_m``, ``reporting_fraction``
 (reporting ticks / flying ticks), ``report_error_m_mean`` / ``_p95`` (reported against
-true position at the reporting ticks) and ``downlink_no_fix``.
+true position at the reporting ticks), ``downlink_no_fix``, ``min_separation_m`` (the
+closest true approach of two flying drones at the tick boundaries, with
+``min_separation_samples``) and ``model_mismatch`` (the scenario's fraction).
+
+* **Model mismatch** (no inverse crime). Each drone's true mass (inertia scaled with it),
+  body drag and rotor kf, km are the nominal ones times 1 + U(−m, m), m =
+  ``physics.model_mismatch`` (default 0.1), drawn per drone from ``Stream.MISMATCH``
+  (:func:`draw_true_airframes`). Only the bodies get them (the Airframes handed to
+  :class:`MultirotorSwarm`, and PyBullet's body mass, which comes from the URDF); the
+  guards, the cascades, their gain design and the wind estimator keep the nominal ones.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.airframes import Airframe, load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec, Truth
 from chaoswarm.core.rng import Stream, rng_for
@@ -154,6 +165,7 @@ from .metrics import (
     TickLog,
     TickSample,
     flight_metrics,
+    min_pair_distance,
     window_stats,
 )
 from .metrics import series as log_series
@@ -162,12 +174,13 @@ from .navigation import BARO_SIGMA_M, Navigation, gnss_params_from_config
 from .spawn import spawn_apart, spawn_clear
 from .telemetry import HEADING_MIN_SPEED_MPS, Telemetry
 from .wind import ConstantWind, NoWind, WindField, wind_from_config
-from .world import World, check_rates
+from .world import World, check_rates, p
 
 __all__ = [
     "BARO_SIGMA_M",
     "GEOFENCE_MARGIN_M",
     "HEADING_MIN_SPEED_MPS",
+    "MISMATCH_PARAMS",
     "NEIGHBOUR_MARGIN_M",
     "TRACK_MIN_SPEED_MPS",
     "TRACK_TRANSIENT_S",
@@ -175,6 +188,7 @@ __all__ = [
     "PhysicsPlant",
     "braking_speed_mps",
     "cap_approach",
+    "draw_true_airframes",
     "geofence_velocity",
     "gnss_params_from_config",
 ]
@@ -184,6 +198,70 @@ _CRASH_REASONS = frozenset(
     {OutReason.GROUND_IMPACT, OutReason.OBSTACLE, OutReason.COLLISION}
     | {OutReason.NON_FINITE, OutReason.DIVERGED, OutReason.INVERTED}
 )
+
+
+#: The parameters ``physics.model_mismatch`` perturbs, in the order of the draw's columns:
+#: mass (and inertia with it), body drag (xy and z together), rotor thrust kf, rotor torque km.
+MISMATCH_PARAMS = ("mass", "drag", "kf", "km")
+
+
+def draw_true_airframes(
+    airframes: Sequence[Airframe], mismatch: float, seed: int
+) -> tuple[list[Airframe], NDArray[np.float64]]:
+    """Each drone's *true* airframe: nominal mass, drag and kf, km times 1 + U(−m, m).
+
+    The autopilot, its gain design and the wind estimator keep the nominal airframes; only
+    the bodies fly these (no inverse crime). One draw of four factors per drone from
+    ``Stream.MISMATCH`` (drone i's are always the i-th row, whatever m is).
+
+    Parameters
+    ----------
+    airframes
+        (n) nominal airframes, one per drone.
+    mismatch
+        The fraction m (``physics.model_mismatch``), in [0, 0.5].
+    seed
+        The mission seed.
+
+    Returns
+    -------
+    true_airframes
+        (n) airframes with the drawn mass, drag, kf and km (the inertia scaled with the mass).
+    factors
+        (n, 4) true / nominal for :data:`MISMATCH_PARAMS`, each in [1 − m, 1 + m].
+    """
+    n = len(airframes)
+    u = rng_for(int(seed), Stream.MISMATCH).uniform(-1.0, 1.0, (n, len(MISMATCH_PARAMS)))
+    factors = 1.0 + float(mismatch) * u
+    out = []
+    for af, (f_m, f_d, f_kf, f_km) in zip(airframes, factors, strict=True):
+        inertia = np.asarray(af.inertia_kgm2, dtype=np.float64) * f_m
+        inertia.setflags(write=False)
+        out.append(
+            dataclasses.replace(
+                af,
+                mass_kg=af.mass_kg * f_m,
+                inertia_kgm2=inertia,
+                drag_coeff_xy_n_per_mps2=af.drag_coeff_xy_n_per_mps2 * f_d,
+                drag_coeff_z_n_per_mps2=af.drag_coeff_z_n_per_mps2 * f_d,
+                kf_n_per_radps2=af.kf_n_per_radps2 * f_kf,
+                km_nm_per_radps2=af.km_nm_per_radps2 * f_km,
+            )
+        )
+    return out, factors
+
+
+def _set_body_mass(cid: int, body: int, factor: float) -> None:
+    """Scale a loaded body's mass and inertia (the URDF's) by ``factor``: PyBullet takes the
+    mass from the URDF, not from the Airframe handed to the swarm."""
+    info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
+    p.changeDynamics(
+        body,
+        -1,
+        mass=float(info[0]) * factor,
+        localInertiaDiagonal=[float(v) * factor for v in info[2]],
+        physicsClientId=cid,
+    )
 
 
 class PhysicsPlant:
@@ -250,6 +328,11 @@ class PhysicsPlant:
         gnss = gnss_params_from_config(spec.gnss)
         self._fence = Geofence(spec.area.polygon, brake, gnss.total_sigma_m, enabled=geofence)
         self._nbr = NeighbourGuard(half_span, brake, gnss.total_sigma_m, enabled=neighbour_guard)
+        # The bodies fly the drawn airframes; guards, cascades and the estimator the nominal.
+        self.model_mismatch = float(pc.model_mismatch)
+        self._true_airframes, self.mismatch_factors = draw_true_airframes(
+            airframes, self.model_mismatch, int(spec.seed)
+        )
         self._swarm = self._spawn(airframes, half_span, gnss)
         self._wind: WindField = wind_from_config(
             spec.wind,
@@ -291,7 +374,7 @@ class PhysicsPlant:
         )
         swarm = MultirotorSwarm(
             self._world,
-            airframes,
+            self._true_airframes,
             start,
             start_yaw_rad=spec.start_heading_rad,
             battery_wh=spec.fleet.battery_wh,
@@ -299,6 +382,9 @@ class PhysicsPlant:
             ground_effect=spec.physics.ground_effect,
             aero_every=self._ap_every,
         )
+        for body, f_m in zip(swarm.body_ids, self.mismatch_factors[:, 0], strict=True):
+            if f_m != 1.0:
+                _set_body_mass(self._world.cid, body, float(f_m))
         self._nav = Navigation(gnss, swarm, self.physics_hz, self.autopilot_hz, int(spec.seed))
         return swarm
 
@@ -511,6 +597,7 @@ class PhysicsPlant:
                 wind_true=self._wind_now[:, :2].copy(),
                 reporting=obs.reporting.copy(),
                 report_err=np.hypot(d[:, 0], d[:, 1]),
+                min_sep=min_pair_distance(truth.pos, flying),
             )
         )
 
@@ -568,6 +655,7 @@ class PhysicsPlant:
             "neighbour_guard_steps": int(self._nbr.hits.sum()),
             "geofence_margin_m": float(self._fence.margin_m),
             "max_outside_m": float(self._fence.max_outside_m.max()),
+            "model_mismatch": self.model_mismatch,
         }
         out |= {k: flight[k] for k in list(flight)[5:]}  # reports against the truth
         return out

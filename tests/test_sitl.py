@@ -562,3 +562,38 @@ def test_engine_missions_stay_inside_the_territory(kind: str) -> None:
         assert x["crashes"] == 0
         steps += x["geofence_steps"]
     assert steps > 0
+
+
+def test_min_pair_distance_of_a_hand_placed_pair() -> None:
+    """(0, 0, 30) and (3, 4, 30): 5 m; a closer third drone that is not flying is ignored,
+    and the 3-D distance counts the height (1 m apart straight above: 1 m)."""
+    from sim3d.metrics import min_pair_distance
+
+    pos = np.array([[0.0, 0.0, 30.0], [3.0, 4.0, 30.0], [0.5, 0.0, 30.0]])
+    assert min_pair_distance(pos, np.array([True, True, False])) == pytest.approx(5.0)
+    assert min_pair_distance(pos, np.array([True, True, True])) == pytest.approx(0.5)
+    assert min_pair_distance(pos, np.array([True, False, False])) == math.inf
+    stacked = np.array([[10.0, 10.0, 30.0], [10.0, 10.0, 31.0]])
+    assert min_pair_distance(stacked, np.ones(2, dtype=bool)) == pytest.approx(1.0)
+    # the k-d tree path (> 64 drones) agrees with all pairs
+    rng = np.random.default_rng(0)
+    many = rng.uniform(0.0, 500.0, (200, 3))
+    d = np.linalg.norm(many[:, None] - many[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    assert min_pair_distance(many, np.ones(200, dtype=bool)) == pytest.approx(d.min())
+
+
+def test_min_separation_is_the_closest_true_approach() -> None:
+    """Two hovering drones (speed 0): the closest approach is their distance at spawn."""
+    s = _scenario(count=2, obstacles=False, duration_s=2.0, start_m=[265.0, 200.0])
+    plant = PhysicsPlant.from_spec(prepare(s).plant_spec())
+    try:
+        d0 = float(np.linalg.norm(np.diff(plant.truth().pos_m, axis=0)))
+        for _ in range(10):
+            plant.step(Commands(np.zeros(2), np.zeros(2), np.full(2, 30.0)), 0.1)
+        m = plant.extra_metrics()
+        assert m["min_separation_samples"] == 11
+        assert m["min_separation_m"] == pytest.approx(d0, abs=0.3)
+        assert 0 < m["min_separation_m"] < 30.0
+    finally:
+        plant.close()

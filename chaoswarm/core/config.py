@@ -59,6 +59,10 @@ class PhysicsConfig:
     altitude_m: float = 30.0
     ground_effect: bool = False
     obstacle_height_m: float = 60.0
+    #: each drone's true mass, drag coefficients and rotor kf, km are drawn uniformly within
+    #: ± this fraction of the airframe's nominal values (stream ``MISMATCH``); the autopilot,
+    #: its gain design and the wind estimator know only the nominal ones (docs/sitl.md)
+    model_mismatch: float = 0.1
 
     def __post_init__(self) -> None:
         if not 1 <= self.physics_hz <= L.MAX_PHYSICS_HZ:
@@ -73,6 +77,7 @@ class PhysicsConfig:
             )
         _positive("altitude_m", self.altitude_m, L.MAX_ALTITUDE_M)
         _positive("obstacle_height_m", self.obstacle_height_m, L.MAX_ALTITUDE_M)
+        _nonneg("model_mismatch", self.model_mismatch, L.MAX_MODEL_MISMATCH)
 
 
 @dataclass(frozen=True, slots=True)

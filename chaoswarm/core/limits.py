@@ -81,6 +81,8 @@ MAX_BATTERY_WH = 1e5
 
 #: Largest mean wind or gust amplitude, m/s (a category-1 hurricane is 33 m/s).
 MAX_WIND_MPS = 60.0
+#: largest ``physics.model_mismatch``: a true parameter may be half or 1.5 times nominal
+MAX_MODEL_MISMATCH = 0.5
 #: Largest |wind direction|, degrees.
 MAX_ANGLE_DEG = 360.0
 #: Largest GNSS position σ, m.

@@ -23,6 +23,7 @@ class Stream(IntEnum):
     GA = 6
     START = 7
     BASELINE = 8
+    MISMATCH = 9  #: each drone's true mass, drag, kf, km about the nominal airframe
 
 
 def rng_for(seed: int, stream: Stream, *index: int) -> np.random.Generator:
