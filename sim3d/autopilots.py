@@ -38,6 +38,7 @@ __all__ = [
     "WIND_Q",
     "WIND_Q_SCALE",
     "WIND_R",
+    "WIND_WEIGHT_TAU_S",
     "Autopilots",
 ]
 
@@ -50,6 +51,9 @@ WIND_Q_SCALE = 1e-5  #: θ's random walk, 1/s (a constant of the airframe)
 #: the drag balance is read only in near-steady flight: above this horizontal acceleration
 #: the commanded thrust leads the rotors' (motor lag) and θ would learn the lag, m/s²
 WIND_MAX_ACCEL_MPS2 = 1.0
+#: time constant of the averaged vertical thrust that carries the weight (the thrust and
+#: mass scale of the drag inversion), s: long against the altitude loop's corrections
+WIND_WEIGHT_TAU_S = 5.0
 
 
 @dataclass(slots=True)
@@ -108,6 +112,9 @@ class Autopilots:
             self.groups.append(_Group(model, idx, af.n_rotors, cascade, None, beta))
         self.thrust_world = np.zeros((n, 3))  #: (n, 3) commanded thrust (world frame), N
         self.thrust_world[:, 2] = [af.mass_kg * G_MPS2 for af in airframes]
+        #: (n,) commanded vertical thrust low-passed over WIND_WEIGHT_TAU_S, N
+        self.weight_thrust = self.thrust_world[:, 2].copy()
+        self._weight_alpha = 1.0 - float(np.exp(-self._dt_ap / WIND_WEIGHT_TAU_S))
         self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
         self.estimator = ScaledWindEstimator(
             n, fix_period_s, q=WIND_Q, r=WIND_R, q_scale=WIND_Q_SCALE, p0_scale=WIND_P0_SCALE
@@ -147,6 +154,7 @@ class Autopilots:
                     g.drag_per_mass,
                     G_MPS2,
                     min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
+                    weight_thrust_n=self.weight_thrust[g.idx],
                 )
             steady = np.hypot(accel[:, 0], accel[:, 1]) < WIND_MAX_ACCEL_MPS2
             valid = ok & nav.fresh & alive & steady
@@ -182,3 +190,4 @@ class Autopilots:
             else:
                 self.rotor_cmd[s, : g.n_rotors] = out.rotor_speed_radps
             self.thrust_world[s] = out.thrust_world_n
+        self.weight_thrust += self._weight_alpha * (self.thrust_world[:, 2] - self.weight_thrust)
