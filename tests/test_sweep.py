@@ -387,3 +387,70 @@ def test_shipped_sweeps_are_valid(name: str, points: int) -> None:
     assert len(pts) == points
     assert len({p.scenario.fingerprint() for p in pts}) == points
     assert np.all([p.scenario.seed == pts[0].scenario.seed for p in pts])
+
+
+def _physics_rows(tmp_path: Path) -> tuple[sw.SweepSpec, tuple, list[dict]]:
+    """Physics-like rows: the swarm claims +10 pp for adaptive, but truly fixed is 5 pp
+    better; GNSS σ raises false claims and crashes and lowers the closest approach."""
+    spec = sw.load_sweep(_sweep(tmp_path, '"gnss.sigma_m" = [0.0, 6.0]', trials=6))
+    points = sw.build_points(spec)
+    rows = []
+    for p in points:
+        sig = p.value("gnss.sigma_m")
+        for t in range(6):
+            for mode, claim, true in (("adaptive", 0.45, 0.30), ("fixed", 0.35, 0.35)):
+                rows.append(
+                    {
+                        "key": f"point={p.index}/trial={t}/mode={mode}",
+                        "status": "ok",
+                        "point": p.index,
+                        **dict(p.values),
+                        "trial": t,
+                        "mode": mode,
+                        "coverage": claim + 0.001 * t,
+                        "region_coverage": claim,
+                        "true_coverage": true + 0.001 * t,
+                        "false_claimed": 0.02 + 0.01 * sig,
+                        "crashes": 0.0 if sig == 0 else float(t % 2),
+                        "min_separation_m": 9.0 - 0.5 * sig,
+                        "track_error_deg": 0.5,
+                        "energy_wh": 33.0 + 0.5 * sig,
+                    }
+                )
+    return spec, points, rows
+
+
+def test_physics_sweep_compares_true_coverage_first(tmp_path: Path) -> None:
+    spec, points, rows = _physics_rows(tmp_path)
+    summary = sw.summarise_sweep(rows, points, ("adaptive", "fixed"))
+    at = {(r["point"], r["mode"]): r for r in summary}
+    r = at[(1, "adaptive")]
+    assert r["primary_metric"] == "true_coverage"
+    assert r["delta_coverage"] == pytest.approx(-0.05)  # the truth, not the +10 pp claim
+    assert r["true_coverage_mean"] == pytest.approx(0.3025)
+    assert r["false_claimed_mean"] == pytest.approx(0.08)
+    assert r["crashes_mean"] == pytest.approx(0.5)
+    assert r["min_separation_m_mean"] == pytest.approx(6.0)
+    text = sw.render_findings(spec, points, rows)
+    assert "**true coverage**" in text and "claimed* coverage" in text
+    assert "fixed beats adaptive by 5.0 pp" in text
+    deg = text.split("## How the swarm degrades", 1)[1]
+    line = next(
+        x for x in deg.splitlines() if x.startswith("- **gnss.sigma_m** 0 → 6 m, `adaptive`")
+    )
+    assert "True coverage stays at 30.2%" in line
+    assert "falsely claimed share of the claimed cells rises from 2.0 to 8.0%" in line
+    assert "crashes per run rises from 0.00 to 0.50" in line
+    assert "closest approach of two drones falls from 9.0 to 6.0 m" in line
+    assert "steady track error stays at 0.50°" in line
+    assert "energy rises from 33.0 to 36.0 Wh" in line
+    report = sw.render_report(spec, points, rows, summary, text)
+    assert "adaptive true cov. % (±95% CI)" in report and "adaptive false claimed %" in report
+
+
+def test_grid_sweep_keeps_coverage_and_no_degradation_section(tmp_path: Path) -> None:
+    spec, points, rows = _synthetic(tmp_path, trials=4)
+    summary = sw.summarise_sweep(rows, points, ("adaptive", "fixed"))
+    assert "primary_metric" not in summary[0] and "crashes_mean" not in summary[0]
+    text = sw.render_findings(spec, points, rows)
+    assert "How the swarm degrades" not in text and "true coverage" not in text

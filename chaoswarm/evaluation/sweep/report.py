@@ -172,6 +172,67 @@ def _sample_note(per: dict[int, Comparison | None]) -> list[str]:
     return out
 
 
+#: The figures of "How the swarm degrades": (metric, words, scale, unit, decimals).
+DEGRADATION = (
+    ("true_coverage", "true coverage", 100.0, "%", 1),
+    ("false_claimed", "falsely claimed share of the claimed cells", 100.0, "%", 1),
+    ("crashes", "crashes per run", 1.0, "", 2),
+    ("min_separation_m", "closest approach of two drones", 1.0, " m", 1),
+    ("track_error_deg", "steady track error", 1.0, "°", 2),
+    ("energy_wh", "energy", 1.0, " Wh", 1),
+)
+
+
+def _trend(lo: float, hi: float, decimals: int) -> str:
+    if round(lo, decimals) == round(hi, decimals):
+        return "stays at"
+    return "rises" if hi > lo else "falls"
+
+
+def render_degradation(spec: SweepSpec, points: Sequence[SweepPoint], tab: _Table) -> list[str]:
+    """The "How the swarm degrades" section (physics sweeps): per axis and mode, each
+    figure of :data:`DEGRADATION` at the first and the last value of the axis (means over
+    the finished runs there, pooled over the other axes), in words. Empty on the grid."""
+    if tab.primary != "true_coverage":
+        return []
+    modes = [m.value for m in spec.modes]
+    out = ["## How the swarm degrades", ""]
+    out.append(
+        "Means over the finished runs at the first and last value of each axis (pooled over "
+        "the other axes). True coverage is measured from the true positions; the falsely "
+        "claimed share is what the swarm claims but never truly scanned."
+    )
+    out.append("")
+    for axis in spec.axes:
+        order = _order(axis)
+        if len(order) < 2 or not axis.numeric:
+            continue
+        first, last = axis.values[order[0]], axis.values[order[-1]]
+        p0 = _points_with(points, axis.path, first)
+        p1 = _points_with(points, axis.path, last)
+        u = _unit(axis.path)
+        for m in modes:
+            parts = []
+            for key, words, scale, unit, dec in DEGRADATION:
+                v0, v1 = tab.values(p0, m, key), tab.values(p1, m, key)
+                if not (np.isfinite(v0).any() and np.isfinite(v1).any()):
+                    continue
+                a, b = scale * float(np.nanmean(v0)), scale * float(np.nanmean(v1))
+                trend = _trend(a, b, dec)
+                if trend == "stays at":
+                    parts.append(f"{words} stays at {a:.{dec}f}{unit}")
+                else:
+                    parts.append(f"{words} {trend} from {a:.{dec}f} to {b:.{dec}f}{unit}")
+            if parts:
+                text = "; ".join(parts)
+                out.append(
+                    f"- **{axis.path}** {_fmt(first)} → {_fmt(last)}{u}, `{m}`: "
+                    f"{text[0].upper() + text[1:]}."
+                )
+    out.append("")
+    return out
+
+
 def render_findings(
     spec: SweepSpec, points: Sequence[SweepPoint], rows: list[dict[str, Any]]
 ) -> str:
@@ -192,8 +253,21 @@ def render_findings(
         out.append("No trial finished in both modes at any point: nothing to compare.")
         return "\n".join(out) + "\n"
     sig = "significant" if overall.verdict != "ns" else "not significant"
+    if tab.primary == "true_coverage":
+        ca, cf = tab.paired(allp, "coverage")
+        fa, ff = tab.paired(allp, "false_claimed")
+        out.append(
+            "Physics plant: every comparison here is on the **true coverage** (cells a drone "
+            "really scanned, from the true positions). Beside it, the swarm's *claimed* "
+            f"coverage (what it believes from its reports): adaptive {100 * np.nanmean(ca):.1f}%, "
+            f"fixed {100 * np.nanmean(cf):.1f}%; of the claimed cells, falsely claimed "
+            f"(never truly scanned): adaptive {100 * np.nanmean(fa):.1f}%, fixed "
+            f"{100 * np.nanmean(ff):.1f}%."
+        )
+        out.append("")
+    what = "truly covers" if tab.primary == "true_coverage" else "covers"
     out.append(
-        f"Over all {len(points)} points ({overall.n} paired runs), adaptive covers "
+        f"Over all {len(points)} points ({overall.n} paired runs), adaptive {what} "
         f"{100 * overall.adaptive:.1f}% and fixed {100 * overall.fixed:.1f}% on average: "
         f"Δ = {_pp(overall.delta.mean)} (95% CI {_pp(overall.delta.lo)} to {_pp(overall.delta.hi)}), "
         f"Mann–Whitney p = {_p(overall.p)} ({sig} at α = {ALPHA:g}), A12 = "
@@ -209,6 +283,7 @@ def render_findings(
     per = {p.index: tab.compare([p.index]) for p in points}
     out += _point_by_point(points, per)
     out += _sample_note(per)
+    out += render_degradation(spec, points, tab)
     failed = sum(r.get("status") != "ok" for r in rows)
     if failed:
         out.append(
@@ -246,20 +321,29 @@ def render_report(
     out += ["## Per point", ""]
     by = {(r["point"], r["mode"]): r for r in summary}
 
-    def mean_pm(r: dict[str, Any] | None) -> str:
-        if r is None or r.get("coverage_mean") is None:
+    physics = any(r.get("true_coverage_mean") is not None for r in summary)
+    primary = "true_coverage" if physics else "coverage"
+
+    def mean_pm(r: dict[str, Any] | None, key: str = primary) -> str:
+        if r is None or r.get(f"{key}_mean") is None:
             return "–"
-        m, lo = r["coverage_mean"], r.get("coverage_ci_lo")
+        m, lo = r[f"{key}_mean"], r.get(f"{key}_ci_lo")
         return f"{100 * m:.1f}" + ("" if lo is None else f" ± {100 * (m - lo):.1f}")
 
     paths = list(spec.paths)
-    hdr = ["point", *[f"`{p}`" for p in paths], *[f"{m} cov. % (±95% CI)" for m in modes]]
+    label = "true cov." if physics else "cov."
+    hdr = ["point", *[f"`{p}`" for p in paths], *[f"{m} {label} % (±95% CI)" for m in modes]]
+    if physics:  # the swarm's claim and its false share, beside the truth
+        hdr += [f"{m} claimed %" for m in modes] + [f"{m} false claimed %" for m in modes]
     if _both(modes):
         hdr += ["Δ (pp)", "p (MWU)", "p (Holm)", "A12", "W/L/T", "verdict"]
     out += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
     for p in points:
         cells = [str(p.index), *[_fmt(v) for _, v in p.values]]
         cells += [mean_pm(by.get((p.index, m))) for m in modes]
+        if physics:
+            cells += [mean_pm(by.get((p.index, m)), "coverage") for m in modes]
+            cells += [mean_pm(by.get((p.index, m)), "false_claimed") for m in modes]
         if _both(modes):
             r = by[(p.index, modes[0])]
             d = r.get("delta_coverage")

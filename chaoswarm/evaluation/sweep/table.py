@@ -14,7 +14,13 @@ from chaoswarm.evaluation.sweep.spec import SweepPoint
 
 #: Metrics summarised per point and mode (fractions); the physics ones only when present.
 SUMMARY_METRICS = ("coverage", "region_coverage")
-SUMMARY_PHYSICS_METRICS = ("true_coverage", "false_claimed")
+SUMMARY_PHYSICS_METRICS = (
+    "true_coverage",
+    "false_claimed",
+    "crashes",
+    "min_separation_m",
+    "track_error_deg",
+)
 ALPHA = 0.05  #: significance level of every verdict in report.md
 
 
@@ -38,6 +44,14 @@ class Comparison:
         if self.p is None or self.p >= ALPHA or self.delta.mean in (None, 0.0):
             return "ns"
         return "pays" if self.delta.mean > 0 else "hurts"
+
+
+def primary_metric(rows: Sequence[dict[str, Any]]) -> str:
+    """The metric sweeps compare on: ``true_coverage`` when the runs have it (the physics
+    plant, where the swarm's claim can be false), else ``coverage`` (the grid: claimed =
+    true)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    return "true_coverage" if any(r.get("true_coverage") is not None for r in ok) else "coverage"
 
 
 def _compare(a: np.ndarray, f: np.ndarray) -> Comparison | None:
@@ -65,6 +79,7 @@ class _Table:
 
     def __init__(self, rows: list[dict[str, Any]], points: Sequence[SweepPoint]) -> None:
         self.points = points
+        self.primary = primary_metric(rows)
         self.ok: dict[int, dict[str, dict[int, dict[str, Any]]]] = {p.index: {} for p in points}
         self.failed: dict[tuple[int, str], int] = {}
         for r in rows:
@@ -82,7 +97,10 @@ class _Table:
         ]
         return np.asarray(out, dtype=np.float64)
 
-    def paired(self, pts: Sequence[int], metric: str = "coverage") -> tuple[np.ndarray, np.ndarray]:
+    def paired(
+        self, pts: Sequence[int], metric: str | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        metric = metric or self.primary
         a: list[float] = []
         f: list[float] = []
         for p in pts:
@@ -109,7 +127,9 @@ def summarise_sweep(
     ``<metric>_mean``, ``<metric>_ci_lo``, ``<metric>_ci_hi`` for coverage and region
     coverage (and true_coverage / false_claimed when the rows have them), then the
     point's adaptive-vs-fixed block, the same on each of its rows: ``n_paired``,
-    ``delta_coverage`` (+ ``_ci_lo``/``_ci_hi``; paired adaptive − fixed, fraction),
+    ``delta_coverage`` (+ ``_ci_lo``/``_ci_hi``; paired adaptive − fixed, fraction, of the
+    primary metric: true coverage on the physics plant, where a ``primary_metric`` column
+    says so, the coverage otherwise),
     ``mwu_p``, ``mwu_p_holm`` (Holm over the points), ``a12``, ``wins``, ``losses``, ``ties``.
     Empty (None) where undefined.
     """
@@ -127,7 +147,8 @@ def summarise_sweep(
         c = cmp.get(p.index)
         block: dict[str, Any] = {}
         if _both(modes):
-            block = {
+            block = {} if tab.primary == "coverage" else {"primary_metric": tab.primary}
+            block |= {
                 "n_paired": 0 if c is None else c.n,
                 "delta_coverage": None if c is None else c.delta.mean,
                 "delta_coverage_ci_lo": None if c is None else c.delta.lo,
