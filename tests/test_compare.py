@@ -53,3 +53,29 @@ def test_compare_same_trials_on_both_plants(
         )
     assert "true_coverage" in hp and "false_claimed" in hp
     assert (out / "coverage_vs_time.png").exists() and (out / "compare.md").exists()
+    md = (out / "compare.md").read_text()
+    assert "True coverage is the primary metric" in md
+    assert md.index("| **true coverage** (%)") < md.index("| claimed coverage (%)")
+    assert list(js["delta"]["adaptive"])[0] == "true_coverage"
+
+
+def test_true_coverage_comes_first_and_claimed_is_labelled() -> None:
+    """Hand-made rows: the physics swarm claims 50 % but truly covers 40 %; the grid 45 %."""
+    from chaoswarm.evaluation import compare as cmp
+
+    rows = []
+    for t in range(4):
+        rows.append({"status": "ok", "mode": "adaptive", "plant": "grid", "coverage": 0.45})
+        rows.append(
+            {"status": "ok", "mode": "adaptive", "plant": "physics", "coverage": 0.50,
+             "true_coverage": 0.40 + 0.001 * t, "false_claimed": 0.2}
+        )  # fmt: skip
+    base = {"coverage": {"grid_mean": 0.45, "physics_mean": 0.5, "delta": 0.05, "U": 0.0,
+                         "p": 0.02, "a12": 1.0}}  # fmt: skip
+    delta = cmp._true_coverage_first(rows, {"adaptive": base})
+    assert list(delta["adaptive"]) == ["true_coverage", "coverage"]
+    tc = delta["adaptive"]["true_coverage"]
+    assert tc["grid_mean"] == pytest.approx(0.45)
+    assert tc["physics_mean"] == pytest.approx(0.4015)
+    assert tc["delta"] == pytest.approx(-0.0485) and tc["a12"] == 0.0
+    assert cmp._true_coverage_first(rows[::2], {"adaptive": base}) == {"adaptive": base}

@@ -9,6 +9,11 @@ vehicle model under the engine.
 For each mode and metric the report gives the grid and physics means side by side,
 their difference (physics − grid) and a two-sided Mann–Whitney U test of the two
 samples with its A12 (P(physics > grid)).
+
+True coverage first: the first row of each mode is ``true_coverage`` (the grid's coverage,
+where claimed = true, against the physics plant's true coverage, from the true positions);
+``coverage`` is then labelled as the swarm's *claimed* coverage, and the physics plant's
+falsely claimed share stands beside it (:func:`_true_coverage_first`).
 """
 
 from __future__ import annotations
@@ -89,6 +94,42 @@ def _delta(
     return out
 
 
+def _true_coverage_first(
+    rows: list[dict[str, Any]], delta: dict[str, dict[str, dict[str, Any]]]
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """``delta`` with a ``true_coverage`` row first in each mode (when the physics rows
+    have it): grid coverage (claimed = true there) against the physics true coverage."""
+    from chaoswarm.evaluation.stats import mann_whitney, vargha_delaney_a12
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    if not any("true_coverage" in r for r in ok if r["plant"] == "physics"):
+        return delta
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for m, block in delta.items():
+        g = np.array(
+            [r.get("true_coverage", r["coverage"]) for r in ok
+             if r["mode"] == m and r["plant"] == "grid"], dtype=float,
+        )  # fmt: skip
+        p = np.array(
+            [r["true_coverage"] for r in ok
+             if r["mode"] == m and r["plant"] == "physics" and "true_coverage" in r], dtype=float,
+        )  # fmt: skip
+        if g.size == 0 or p.size == 0:
+            out[m] = block
+            continue
+        mw = mann_whitney(p, g)
+        first = {
+            "grid_mean": float(g.mean()),
+            "physics_mean": float(p.mean()),
+            "delta": float(p.mean() - g.mean()),
+            "U": mw.U_min,
+            "p": mw.p,
+            "a12": vargha_delaney_a12(p, g),
+        }
+        out[m] = {"true_coverage": first, **block}
+    return out
+
+
 def run_compare(
     scenario: Scenario,
     *,
@@ -155,7 +196,8 @@ def run_compare(
             **{**rep.__dict__, "run": {"physics_means": extra}}
         )
         write_outputs(out_dir / plant.value, sub, per_plant[plant.value], plots=plots)
-    rep = CompareReport(scenario.name, trials, names, per_plant, _delta(rows, names), run.to_json())
+    delta = _true_coverage_first(rows, _delta(rows, names))
+    rep = CompareReport(scenario.name, trials, names, per_plant, delta, run.to_json())
     write_json_atomic(out_dir / "compare.json", rep.to_json(), overwrite=True)
     write_text_atomic(out_dir / "compare.md", render_compare(rep), overwrite=True)
     if plots:
@@ -172,7 +214,16 @@ def render_compare(rep: CompareReport) -> str:
         f"{rep.trials} paired trials per mode and plant.",
         "",
     ]
+    if any("true_coverage" in rep.delta[m] for m in rep.modes):
+        out += [
+            "**True coverage is the primary metric**: cells a drone really scanned, from the "
+            "true positions. *Claimed coverage* is what the swarm believes from its reports "
+            "(equal to the true one on the grid); the falsely claimed share (physics only) is "
+            "the fraction of the claimed cells never truly scanned.",
+            "",
+        ]
     scale = {
+        "true_coverage": 100,
         "coverage": 100,
         "region_coverage": 100,
         "redundancy": 100,
@@ -180,6 +231,7 @@ def render_compare(rep: CompareReport) -> str:
         "energy_wh": 1,
     }
     unit = {
+        "true_coverage": "%",
         "coverage": "%",
         "region_coverage": "%",
         "redundancy": "%",
@@ -193,10 +245,13 @@ def render_compare(rep: CompareReport) -> str:
             "| metric | grid | physics | Δ (physics − grid) | p (MWU) | A12 |",
             "|---|---|---|---|---|---|",
         ]
+        primary = "true_coverage" in rep.delta[m]
+        label = {"true_coverage": "**true coverage**", "coverage": "claimed coverage"}
         for k, d in rep.delta[m].items():
             s = scale[k]
+            name = label.get(k, k) if primary else k
             out.append(
-                f"| {k} ({unit[k]}) | {s * d['grid_mean']:.2f} | {s * d['physics_mean']:.2f} | {s * d['delta']:+.2f} | {d['p']:.3g} | {d['a12']:.2f} |"
+                f"| {name} ({unit[k]}) | {s * d['grid_mean']:.2f} | {s * d['physics_mean']:.2f} | {s * d['delta']:+.2f} | {d['p']:.3g} | {d['a12']:.2f} |"
             )
         extra = rep.per_plant["physics"].run.get("physics_means", {}).get(m, {})
         if extra:
