@@ -56,7 +56,7 @@ def test_compare_same_trials_on_both_plants(
     md = (out / "compare.md").read_text()
     assert "True coverage is the primary metric" in md
     assert md.index("| **true coverage** (%)") < md.index("| claimed coverage (%)")
-    assert list(js["delta"]["adaptive"])[0] == "true_coverage"
+    assert next(iter(js["delta"]["adaptive"])) == "true_coverage"
 
 
 def test_true_coverage_comes_first_and_claimed_is_labelled() -> None:
