@@ -52,7 +52,12 @@ def _raw(env: dict[str, Any], guard: bool | None = None) -> dict[str, Any]:
                 "battery_wh": 593.0,
             }
         ],
-        "physics": {"physics_hz": 240, "autopilot_hz": 48, "altitude_m": 30.0},
+        "physics": {
+            "physics_hz": 240,
+            "autopilot_hz": 48,
+            "altitude_m": 30.0,
+            "model_mismatch": 0.0,
+        },
         "gnss": {"preset": env["gnss"]},
         "link": env["link"],
     }
