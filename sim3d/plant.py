@@ -118,7 +118,16 @@ the bias the wind leaves, which is what crab compensation is for), ``track_error
 (the same over every counted sample, turns included), ``rtf``, ``energy_wh``, the link
 figures, ``guard_steps``, ``geofence_steps``, ``max_outside_m``, ``reporting_fraction``
 (reporting ticks / flying ticks), ``report_error_m_mean`` / ``_p95`` (reported against
-true position at the reporting ticks) and ``downlink_no_fix``.
+true position at the reporting ticks), ``downlink_no_fix``, ``min_separation_m`` (the
+closest true approach of two flying drones at the tick boundaries, with
+``min_separation_samples``) and ``model_mismatch`` (the scenario's fraction).
+
+* **Model mismatch** (no inverse crime). Each drone's true mass (inertia scaled with it),
+  body drag and rotor kf, km are the nominal ones times 1 + U(−m, m), m =
+  ``physics.model_mismatch`` (default 0.1), drawn per drone from ``Stream.MISMATCH``
+  (:func:`sim3d.mismatch.draw_true_airframes`). Only the bodies get them (the Airframes handed to
+  :class:`MultirotorSwarm`, and PyBullet's body mass, which comes from the URDF); the
+  guards, the cascades, their gain design and the wind estimator keep the nominal ones.
 """
 
 from __future__ import annotations
@@ -154,9 +163,11 @@ from .metrics import (
     TickLog,
     TickSample,
     flight_metrics,
+    min_pair_distance,
     window_stats,
 )
 from .metrics import series as log_series
+from .mismatch import Mismatch
 from .multirotor import DroneStatus, MultirotorSwarm, OutReason
 from .navigation import BARO_SIGMA_M, Navigation, gnss_params_from_config
 from .spawn import spawn_apart, spawn_clear
@@ -250,6 +261,8 @@ class PhysicsPlant:
         gnss = gnss_params_from_config(spec.gnss)
         self._fence = Geofence(spec.area.polygon, brake, gnss.total_sigma_m, enabled=geofence)
         self._nbr = NeighbourGuard(half_span, brake, gnss.total_sigma_m, enabled=neighbour_guard)
+        # The bodies fly the drawn airframes; guards, cascades and the estimator the nominal.
+        self.mismatch = Mismatch.draw(airframes, float(pc.model_mismatch), int(spec.seed))
         self._swarm = self._spawn(airframes, half_span, gnss)
         self._wind: WindField = wind_from_config(
             spec.wind,
@@ -291,7 +304,7 @@ class PhysicsPlant:
         )
         swarm = MultirotorSwarm(
             self._world,
-            airframes,
+            self.mismatch.true_airframes,
             start,
             start_yaw_rad=spec.start_heading_rad,
             battery_wh=spec.fleet.battery_wh,
@@ -299,6 +312,7 @@ class PhysicsPlant:
             ground_effect=spec.physics.ground_effect,
             aero_every=self._ap_every,
         )
+        self.mismatch.apply_body_masses(self._world.cid, swarm.body_ids)
         self._nav = Navigation(gnss, swarm, self.physics_hz, self.autopilot_hz, int(spec.seed))
         return swarm
 
@@ -511,6 +525,7 @@ class PhysicsPlant:
                 wind_true=self._wind_now[:, :2].copy(),
                 reporting=obs.reporting.copy(),
                 report_err=np.hypot(d[:, 0], d[:, 1]),
+                min_sep=min_pair_distance(truth.pos, flying),
             )
         )
 
@@ -568,6 +583,7 @@ class PhysicsPlant:
             "neighbour_guard_steps": int(self._nbr.hits.sum()),
             "geofence_margin_m": float(self._fence.margin_m),
             "max_outside_m": float(self._fence.max_outside_m.max()),
+            "model_mismatch": self.mismatch.fraction,
         }
         out |= {k: flight[k] for k in list(flight)[5:]}  # reports against the truth
         return out
