@@ -52,6 +52,7 @@ def test_bad_value_is_one_line_and_exit_2(
 # -- the draw -------------------------------------------------------------------------------
 sim3d_plant = pytest.importorskip("sim3d.plant")
 sim3d_mismatch = pytest.importorskip("sim3d.mismatch")
+sim3d_world = pytest.importorskip("sim3d.world")
 
 
 def test_draw_is_deterministic_per_seed_and_within_bounds() -> None:
@@ -115,7 +116,7 @@ def test_bodies_fly_the_draw_and_the_autopilot_sees_nominal() -> None:
         ):
             assert af.mass_kg == pytest.approx(nom.mass_kg * f[i, 0])
             assert af.kf_n_per_radps2 == pytest.approx(nom.kf_n_per_radps2 * f[i, 2])
-            mass = sim3d_plant.p.getDynamicsInfo(body, -1, physicsClientId=cid)[0]
+            mass = sim3d_world.p.getDynamicsInfo(body, -1, physicsClientId=cid)[0]
             assert mass == pytest.approx(nom.mass_kg * f[i, 0], rel=1e-6)
         # the autopilot: nominal drag per mass, nominal hover thrust, nominal gains
         ap = plant._ap
