@@ -163,7 +163,7 @@ def full_stack(
             else:  # the plant's onboard navigation: truth + the last fix's error, baro z
                 if fresh:
                     t_fix = float(fix.epoch_s[np.flatnonzero(new)[0]])
-                    pos_e, vel_e = gnss._truth_at(t_fix)  # truth at the fix epoch
+                    pos_e, vel_e = gnss._hist.at(t_fix)  # truth at the fix epoch
                     err_pos[new] = fix.pos_m[new] - pos_e[new]
                     err_vel[new] = fix.vel_mps[new] - vel_e[new]
                 nav_pos = pos + err_pos
