@@ -40,7 +40,20 @@ class Backend(StrEnum):
     FILTERPY = "filterpy"  #: one filterpy KalmanFilter per drone (reference, n <= ~100)
 
 
-class WindEstimator:
+class _CrabAngle:
+    """The crab angle both estimators' wind estimate calls for."""
+
+    estimate_mps: NDArray[np.float64]  #: (n, 2) wind estimate (east, north), m/s
+
+    def crab_angle_rad(
+        self, track_rad: NDArray[np.float64], ground_speed_mps: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """(n,) crab angle wrap(heading - track) that the current estimate calls for."""
+        _, heading = crab_compensate(track_rad, ground_speed_mps, self.estimate_mps)
+        return wrap_angle(heading - np.asarray(track_rad, dtype=np.float64))
+
+
+class WindEstimator(_CrabAngle):
     """Kalman filter for the wind at each of n drones.
 
     Parameters
@@ -112,13 +125,6 @@ class WindEstimator:
         p[:, 0, 0] = self._var
         p[:, 1, 1] = self._var
         return p
-
-    def crab_angle_rad(
-        self, track_rad: NDArray[np.float64], ground_speed_mps: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        """(n,) crab angle wrap(heading - track) that the current estimate calls for."""
-        _, heading = crab_compensate(track_rad, ground_speed_mps, self.estimate_mps)
-        return wrap_angle(heading - np.asarray(track_rad, dtype=np.float64))
 
     # ------------------------------------------------------------------ filter
     def update(
@@ -214,7 +220,7 @@ def air_velocity_from_thrust(
     return v_air, d_norm >= min_drag_n
 
 
-class ScaledWindEstimator:
+class ScaledWindEstimator(_CrabAngle):
     """Kalman filter for the wind *and* an air-speed scale at each of n drones.
 
     The drag law the autopilot inverts has the nominal drag per mass β₀ = c₀ / m₀; the
@@ -312,13 +318,6 @@ class ScaledWindEstimator:
         if self._filters:
             return np.array([kf.P for kf in self._filters])
         return self._p.copy()
-
-    def crab_angle_rad(
-        self, track_rad: NDArray[np.float64], ground_speed_mps: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        """(n,) crab angle wrap(heading - track) that the current estimate calls for."""
-        _, heading = crab_compensate(track_rad, ground_speed_mps, self.estimate_mps)
-        return wrap_angle(heading - np.asarray(track_rad, dtype=np.float64))
 
     def update(
         self,

@@ -69,7 +69,7 @@ Choices (also in docs/sitl.md):
   tick — t_r is its retransmission window. Measured: ``uplink_*`` counters, and
   ``redirect_window_miss_rate``, the fraction of (drone, tick) windows of length t_r
   (θ₀'s t_r) in which a live drone received no command at all.
-* **Wind estimate and crab angle.** :class:`autopilot.wind_estimator.WindEstimator` is fed
+* **Wind estimate and crab angle.** :class:`autopilot.wind_estimator.ScaledWindEstimator` is fed
   z = v_ground,nav − v_air, v_air inverted from the thrust/drag balance; it updates once
   per new GNSS fix (the only new information about v_ground; at the autopilot rate for a
   ``perfect`` receiver). The cascade turns the engine's ground track into a yaw setpoint
