@@ -18,11 +18,13 @@ falsely claimed share stands beside it (:func:`_true_coverage_first`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
@@ -69,31 +71,41 @@ class CompareReport:
         return self.per_plant["physics"].run.get("physics_means", {}).get(mode, {})
 
 
+def _physics_vs_grid(p: NDArray[np.float64], g: NDArray[np.float64]) -> dict[str, Any]:
+    """Means, their difference and the Mann-Whitney test of physics ``p`` against grid ``g``."""
+    from chaoswarm.evaluation.stats import mann_whitney, vargha_delaney_a12
+
+    mw = mann_whitney(p, g)
+    return {
+        "grid_mean": float(g.mean()),
+        "physics_mean": float(p.mean()),
+        "delta": float(p.mean() - g.mean()),
+        "U": mw.U_min,
+        "p": mw.p,
+        "a12": vargha_delaney_a12(p, g),
+    }
+
+
+def _values(
+    rows: list[dict[str, Any]], mode: str, plant: str, value: Callable[[dict[str, Any]], Any]
+) -> NDArray[np.float64]:
+    """``value(row)`` over the ok rows of ``mode`` on ``plant``; rows where it is None are skipped."""
+    picked = (value(r) for r in rows if r.get("status") == "ok" and r["mode"] == mode
+              and r["plant"] == plant)  # fmt: skip
+    return np.array([v for v in picked if v is not None], dtype=float)
+
+
 def _delta(
     rows: list[dict[str, Any]], modes: tuple[str, ...]
 ) -> dict[str, dict[str, dict[str, Any]]]:
-    from chaoswarm.evaluation.stats import mann_whitney, vargha_delaney_a12
-
-    ok = [r for r in rows if r.get("status") == "ok"]
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for m in modes:
         out[m] = {}
         for k in METRICS:
-            g = np.array([r[k] for r in ok if r["mode"] == m and r["plant"] == "grid"], dtype=float)
-            p = np.array(
-                [r[k] for r in ok if r["mode"] == m and r["plant"] == "physics"], dtype=float
-            )
-            if g.size == 0 or p.size == 0:
-                continue
-            mw = mann_whitney(p, g)
-            out[m][k] = {
-                "grid_mean": float(g.mean()),
-                "physics_mean": float(p.mean()),
-                "delta": float(p.mean() - g.mean()),
-                "U": mw.U_min,
-                "p": mw.p,
-                "a12": vargha_delaney_a12(p, g),
-            }
+            g = _values(rows, m, "grid", lambda r, k=k: r[k])
+            p = _values(rows, m, "physics", lambda r, k=k: r[k])
+            if g.size and p.size:
+                out[m][k] = _physics_vs_grid(p, g)
     return out
 
 
@@ -102,34 +114,14 @@ def _true_coverage_first(
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """``delta`` with a ``true_coverage`` row first in each mode (when the physics rows
     have it): grid coverage (claimed = true there) against the physics true coverage."""
-    from chaoswarm.evaluation.stats import mann_whitney, vargha_delaney_a12
-
     ok = [r for r in rows if r.get("status") == "ok"]
     if not any("true_coverage" in r for r in ok if r["plant"] == "physics"):
         return delta
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for m, block in delta.items():
-        g = np.array(
-            [r.get("true_coverage", r["coverage"]) for r in ok
-             if r["mode"] == m and r["plant"] == "grid"], dtype=float,
-        )  # fmt: skip
-        p = np.array(
-            [r["true_coverage"] for r in ok
-             if r["mode"] == m and r["plant"] == "physics" and "true_coverage" in r], dtype=float,
-        )  # fmt: skip
-        if g.size == 0 or p.size == 0:
-            out[m] = block
-            continue
-        mw = mann_whitney(p, g)
-        first = {
-            "grid_mean": float(g.mean()),
-            "physics_mean": float(p.mean()),
-            "delta": float(p.mean() - g.mean()),
-            "U": mw.U_min,
-            "p": mw.p,
-            "a12": vargha_delaney_a12(p, g),
-        }
-        out[m] = {"true_coverage": first, **block}
+        g = _values(rows, m, "grid", lambda r: r.get("true_coverage", r["coverage"]))
+        p = _values(rows, m, "physics", lambda r: r.get("true_coverage"))
+        out[m] = {"true_coverage": _physics_vs_grid(p, g), **block} if g.size and p.size else block
     return out
 
 
@@ -154,14 +146,15 @@ def run_compare(
     mode) into its parts (:func:`energy_split`; five physics flights per trial, serial).
     """
     from chaoswarm.core.files import write_json_atomic, write_text_atomic
-    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of, preflight, run_tasks
+    from chaoswarm.evaluation.executor import Execution, ResultStore, fingerprint_of
     from chaoswarm.evaluation.experiment import write_outputs
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
     if len(set(modes)) != len(modes):
         raise ScenarioError("--modes", [m.value for m in modes], "distinct modes")
-    preflight(jobs=jobs, scheduler=scheduler, timeout_s=scheduler_timeout_s)
+    execution = Execution(jobs, scheduler, scheduler_timeout_s, progress)
+    execution.preflight()
     validate_draws(scenario, trial_seeds(scenario, trials))
     store = ResultStore(
         out_dir,
@@ -171,16 +164,7 @@ def run_compare(
         force=force,
     )
     tasks = _tasks(scenario, trials, modes, PLANTS)
-    run = run_tasks(
-        run_trial,
-        tasks,
-        store=store,
-        jobs=jobs,
-        scheduler=scheduler,
-        scheduler_timeout_s=scheduler_timeout_s,
-        progress=progress,
-        desc=f"{scenario.name} grid vs physics",
-    )
+    run = execution.run(run_trial, tasks, store, desc=f"{scenario.name} grid vs physics")
     rows = _with_task_fields(run.rows, tasks)
     names = tuple(m.value for m in modes)
     per_plant: dict[str, ExperimentReport] = {}
