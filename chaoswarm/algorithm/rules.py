@@ -24,7 +24,6 @@ import hashlib
 import json
 import math
 import operator
-import stat
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
@@ -38,6 +37,7 @@ from chaoswarm.algorithm.params import BOUNDS_BY_SYMBOL, SYMBOLS, Params
 from chaoswarm.algorithm.terrain_profile import TerritoryProfile
 from chaoswarm.core import limits as L
 from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.files import read_toml
 
 #: Params field names in θ order.
 FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params))
@@ -438,36 +438,10 @@ def rules_from_dict(raw: Any, source: str | None = None) -> RuleSet:
         raise (e.with_file(source) if source and not e.file else e) from None
 
 
-def _read(path: Path) -> dict[str, Any]:
-    """A bounded read of a TOML file (a regular file of at most MAX_FILE_BYTES)."""
-    f = str(path)
-    try:
-        st = path.stat()
-        if not stat.S_ISREG(st.st_mode):
-            raise ScenarioError("file", f, "a regular TOML file", file=f)
-        if st.st_size > L.MAX_FILE_BYTES:
-            raise ScenarioError(
-                "file", f, f"a file of at most {L.format_bytes(L.MAX_FILE_BYTES)}", file=f
-            )
-        text = path.read_bytes()[: L.MAX_FILE_BYTES + 1].decode("utf-8")
-    except FileNotFoundError:
-        raise ScenarioError("file", f, "an existing rules file (TOML)", file=f) from None
-    except UnicodeDecodeError:
-        raise ScenarioError("file", f, "a UTF-8 text file", file=f) from None
-    except OSError as e:
-        raise ScenarioError("file", f, f"a readable file ({e.strerror})", file=f) from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError("toml", str(e).splitlines()[0], "valid TOML syntax", file=f) from None
-    except RecursionError:
-        raise ScenarioError("toml", "deeply nested arrays", "less nesting", file=f) from None
-
-
 def load_rules(path: str | Path) -> RuleSet:
     """Read and validate a rules file; errors name the file and the dotted key."""
     p = Path(path)
-    return rules_from_dict(_read(p), source=str(p))
+    return rules_from_dict(read_toml(p, "rules file (TOML)"), source=str(p))
 
 
 #: The shipped rules file (the paper's directions with our magnitudes).

@@ -7,12 +7,15 @@ import io
 import json
 import os
 import re
+import stat
 import tempfile
+import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from chaoswarm.core.errors import ChaoswarmError
+from chaoswarm.core import limits as L
+from chaoswarm.core.errors import ChaoswarmError, ScenarioError
 
 
 class ResultExistsError(ChaoswarmError, FileExistsError):
@@ -124,3 +127,50 @@ def safe_name(text: str, fallback: str = "run") -> str:
     s = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._-")
     s = re.sub(r"\.{2,}", ".", s)
     return s[:120] or fallback
+
+
+def read_toml(path: str | Path, what: str = "TOML file") -> dict[str, Any]:
+    """Read a TOML file; raise ScenarioError on a missing, unreadable or malformed file.
+
+    Only a regular file of at most :data:`~chaoswarm.core.limits.MAX_FILE_BYTES` is
+    opened: a directory, a FIFO or a device (``/dev/zero``) is refused from its
+    ``stat`` before any read, so it can neither block nor fill the memory.
+    """
+    p = Path(path)
+    f = str(p)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise ScenarioError("file", f, f"an existing {what}", file=f) from None
+    except OSError as e:
+        raise ScenarioError("file", f, f"a readable file ({e.strerror})", file=f) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ScenarioError("file", f, "a TOML file, not a directory", file=f)
+    if not stat.S_ISREG(st.st_mode):
+        raise ScenarioError("file", f, "a regular TOML file (not a device, FIFO or socket)", file=f)
+    limit = L.MAX_FILE_BYTES
+    if st.st_size > limit:
+        raise ScenarioError(
+            "file",
+            f,
+            f"a file of at most {L.format_bytes(limit)} (it has {st.st_size} bytes)",
+            file=f,
+        )
+    try:
+        with p.open("rb") as fh:
+            data = fh.read(limit + 1)  # the file may have grown since stat
+        if len(data) > limit:
+            raise ScenarioError("file", f, f"a file of at most {L.format_bytes(limit)}", file=f)
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ScenarioError("file", f, "a UTF-8 text file", file=f) from None
+    except OSError as e:
+        raise ScenarioError("file", f, f"a readable file ({e.strerror})", file=f) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError("toml", str(e).splitlines()[0], "valid TOML syntax", file=f) from None
+    except RecursionError:  # tomllib parses nested arrays recursively
+        raise ScenarioError(
+            "toml", "deeply nested arrays", f"at most {L.MAX_NESTING} levels of nesting", file=f
+        ) from None
