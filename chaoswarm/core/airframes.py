@@ -185,6 +185,26 @@ def load_airframe(name: str) -> Airframe:
     return parse_airframe(urdf_dir() / f"{name}.urdf")
 
 
+#: ``<param>`` names stored on :class:`Airframe` as they are (same name, SI units).
+_PLAIN_PARAMS = (
+    "kf_n_per_radps2",
+    "km_nm_per_radps2",
+    "motor_tau_s",
+    "max_rotor_speed_radps",
+    "min_rotor_speed_radps",
+    "drag_coeff_xy_n_per_mps2",
+    "drag_coeff_z_n_per_mps2",
+    "powertrain_efficiency",
+    "max_speed_mps",
+    "battery_wh",
+    "rotor_radius_m",
+    "blade_solidity",
+    "profile_drag_coeff",
+    "induced_power_factor",
+    "fuselage_drag_ratio",
+)
+
+
 def parse_airframe(path: Path | str) -> Airframe:
     """Parse one airframe URDF (uncached; :func:`load_airframe` is the cached entry point).
 
@@ -230,22 +250,8 @@ def parse_airframe(path: Path | str) -> Airframe:
         inertia_kgm2=arr_ro(inertia_kgm2),
         rotor_pos_m=arr_ro(rotor_pos_m),
         rotor_spin=arr_ro(rotor_spin),
-        kf_n_per_radps2=v["kf_n_per_radps2"],
-        km_nm_per_radps2=v["km_nm_per_radps2"],
-        motor_tau_s=v["motor_tau_s"],
-        max_rotor_speed_radps=v["max_rotor_speed_radps"],
-        min_rotor_speed_radps=v["min_rotor_speed_radps"],
-        drag_coeff_xy_n_per_mps2=v["drag_coeff_xy_n_per_mps2"],
-        drag_coeff_z_n_per_mps2=v["drag_coeff_z_n_per_mps2"],
-        powertrain_efficiency=v["powertrain_efficiency"],
-        max_speed_mps=v["max_speed_mps"],
         max_tilt_rad=math.radians(v["max_tilt_deg"]),
-        battery_wh=v["battery_wh"],
-        rotor_radius_m=v["rotor_radius_m"],
-        blade_solidity=v["blade_solidity"],
-        profile_drag_coeff=v["profile_drag_coeff"],
-        induced_power_factor=v["induced_power_factor"],
-        fuselage_drag_ratio=v["fuselage_drag_ratio"],
+        **{k: v[k] for k in _PLAIN_PARAMS},
         rotor_drag_coeff_kg_per_rad=_rotor_drag(af, v, file),
     )
     if frame.hover_rotor_speed_radps >= frame.max_rotor_speed_radps:
