@@ -44,3 +44,12 @@ def test_comparison_sees_a_moved_number(recorded):
     assert compare(recorded["missions"][case.key], moved) == [
         f"coverage.: {recorded['missions'][case.key]['coverage']!r} != {moved['coverage']!r}"
     ]
+
+
+def test_comparison_allows_added_keys_only(recorded):
+    case = CASES[0]
+    rec = recorded["missions"][case.key]
+    grown = {**json.loads(json.dumps(rec)), "a_new_metric": 1.0}
+    assert compare(rec, grown) == []
+    shrunk = {k: v for k, v in rec.items() if k != "coverage"}
+    assert compare(rec, shrunk) == ["coverage: only in recorded"]

@@ -25,6 +25,7 @@ class Stream(IntEnum):
     BASELINE = 8
     MISMATCH = 9  #: each drone's true mass, drag, kf, km about the nominal airframe
     MAPS = 10  #: generated territories (chaoswarm.mission.maps)
+    TARGETS = 11  #: people to find: placement (index 0) and detection thresholds (index 1)
 
 
 def rng_for(seed: int, stream: Stream, *index: int) -> np.random.Generator:

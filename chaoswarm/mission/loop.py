@@ -34,6 +34,7 @@ from chaoswarm.core.rng import Stream, rng_for
 from chaoswarm.mission.draw import MissionSetup, prepare
 from chaoswarm.mission.result import DroneSummary, MissionArrays, MissionResult
 from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
+from chaoswarm.mission.targets import SearchTally
 
 if TYPE_CHECKING:  # the analyser and controller are imported lazily at run time
     from chaoswarm.algorithm.analyser import LocalAnalyser, TerritoryAnalyser
@@ -177,6 +178,8 @@ class _Track:
         The ground-truth grid, or None where the plant reports the truth.
     start_xy_m
         (n, 2) true start positions, metres.
+    search
+        The swept area and the people to find, fed the same truth (None: not kept).
     """
 
     def __init__(
@@ -186,7 +189,9 @@ class _Track:
         radius_m: NDArray[np.float64],
         truth_grid: CoverageGrid | None,
         start_xy_m: NDArray[np.float64],
+        search: SearchTally | None = None,
     ) -> None:
+        self.search = search
         self.n_ticks = n_ticks
         self.every = every
         self.radius_m = radius_m
@@ -216,6 +221,13 @@ class _Track:
         d_xy *= d_xy
         self.dist += np.sqrt(d_xy[:, 0] + d_xy[:, 1])
         self._prev_xy = truth.pos_m[:, :2].copy()
+        if self.search is not None:  # people are found where the drones truly are
+            self.search.record(k, t, truth)
+
+    @property
+    def true_coverage(self) -> NDArray[np.float64]:
+        """(n_ticks + 1,) true coverage: the truth grid's, or the claimed where the plant reports truth."""
+        return self.cov if self.truth_grid is None else self.true_cov
 
 
 def run_mission(
@@ -263,6 +275,9 @@ def run_mission(
         track = _Track(
             n_ticks, mc.trajectory_every, radius, m.truth_grid, plant_obj.truth().pos_m[:, :2]
         )
+        track.search = search = SearchTally.for_mission(
+            m.setup, m.seed, m.claimed, m.setup.start_pos_m
+        )
         for k in range(n_ticks + 1):
             t = k * tick
             m.claimed.mark(obs.pos_m, radius, obs.active & obs.reporting)
@@ -290,6 +305,8 @@ def run_mission(
         series = dict(plant_obj.series())
         if m.truth_grid is not None:
             series["true_coverage"] = track.true_cov
+        extra.update(search.metrics(track.times, track.true_coverage))
+        series.update(search.series())
     finally:
         plant_obj.close()
     return _assemble(scenario, m, track, obs, events, extra, series, wall0)

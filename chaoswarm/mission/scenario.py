@@ -215,6 +215,48 @@ class FleetConfig:
         _positive("max_turn_rate_deg_s", self.max_turn_rate_deg_s, L.MAX_TURN_RATE_DEG_S)
 
 
+class TargetPlacement(StrEnum):
+    """Where the people to find are (docs/scenarios.md, ``[targets]``)."""
+
+    UNIFORM = "uniform"  #: uniform over the free area
+    EDGES = "edges"  #: within a band along Ω's boundary and the obstacles
+    CLUSTERS = "clusters"  #: a few Gaussian clusters
+
+
+class DetectionLaw(StrEnum):
+    """How a scan detects a person (docs/sar.md, "People to find")."""
+
+    DEFINITE = "definite"  #: inside a drone's footprint at a tick
+    EXPONENTIAL = "exponential"  #: Koopman's inverse-cube law with sweep width W
+
+
+#: At most this many people per mission (every tick costs O(targets x drones)).
+MAX_TARGETS = 100_000
+
+
+@dataclass(frozen=True, slots=True)
+class TargetsConfig:
+    """``[targets]``: people to find (count 0, the default, means none)."""
+
+    count: int = 0
+    placement: TargetPlacement = TargetPlacement.UNIFORM
+    detection: DetectionLaw = DetectionLaw.DEFINITE
+    #: W of the exponential law, metres; None: each drone's footprint diameter (scan_width_m)
+    sweep_width_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.count <= MAX_TARGETS:
+            raise ScenarioError("count", self.count, f"an integer in [0, {MAX_TARGETS}]")
+        if self.sweep_width_m is not None:
+            if self.detection is not DetectionLaw.EXPONENTIAL:
+                raise ScenarioError(
+                    "sweep_width_m",
+                    self.sweep_width_m,
+                    "nothing unless detection = 'exponential' (definite detection uses the footprint)",
+                )
+            _positive("sweep_width_m", self.sweep_width_m, L.MAX_SCAN_WIDTH_M)
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerConfig:
     """``[controller]``: the rule set (``rules`` names a rules file; docs/controller.md).
@@ -264,6 +306,7 @@ class Scenario:
     link: LinkConfig = field(default_factory=LinkConfig)
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
     faults: tuple[FaultConfig, ...] = ()
+    targets: TargetsConfig = field(default_factory=TargetsConfig)
     source: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
@@ -300,6 +343,8 @@ class Scenario:
         for k in ("geojson", "origin_lat_lon"):  # absent when unset: metric fingerprints unchanged
             if d["territory"][k] is None:
                 del d["territory"][k]
+        if self.targets == TargetsConfig():  # no people to find: fingerprints unchanged
+            del d["targets"]
         return d
 
     def fingerprint(self) -> str:
@@ -467,6 +512,7 @@ _TOP = {
     "link",
     "autopilot",
     "faults",
+    "targets",
 }
 
 
@@ -656,6 +702,7 @@ def _scenario_from_dict(raw: dict[str, Any], source: str | None) -> Scenario:
         ("gnss", GnssConfig),
         ("link", LinkConfig),
         ("autopilot", AutopilotConfig),
+        ("targets", TargetsConfig),
     ):
         sections[key] = _coerce(cls, raw.get(key, {}), key)
     faults_raw = raw.get("faults", [])
@@ -921,6 +968,7 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
 __all__ = [
     "AutopilotConfig",
     "ControllerConfig",
+    "DetectionLaw",
     "DroneLoss",
     "FaultConfig",
     "FaultKind",
@@ -937,6 +985,8 @@ __all__ = [
     "PlantKind",
     "RandomObstacles",
     "Scenario",
+    "TargetPlacement",
+    "TargetsConfig",
     "TerritoryConfig",
     "WindConfig",
     "WindModel",

@@ -63,12 +63,16 @@ def sweep_tables(out_dir: Path) -> dict[str, list[dict[str, str]]]:
 
 
 def compare(a: Any, b: Any, path: str = "", rel: float = 1e-9) -> list[str]:
-    """Every place where ``b`` differs from ``a`` (numbers to ``rel`` relative)."""
+    """Every place where ``b`` differs from ``a`` (numbers to ``rel`` relative).
+
+    A key only in ``b`` (a metric or column added since the recording) is no difference:
+    results may grow, additively; a recorded key that is missing, or moved, is one.
+    """
     diffs: list[str] = []
     if isinstance(a, dict) and isinstance(b, dict):
-        for k in sorted(set(a) | set(b)):
-            if k not in a or k not in b:
-                diffs.append(f"{path}{k}: only in {'recorded' if k in a else 'new'}")
+        for k in sorted(a):
+            if k not in b:
+                diffs.append(f"{path}{k}: only in recorded")
             else:
                 diffs += compare(a[k], b[k], f"{path}{k}.", rel)
     elif isinstance(a, list) and isinstance(b, list):

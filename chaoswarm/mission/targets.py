@@ -1,0 +1,326 @@
+"""People to find and the search-theory metrics of a mission (docs/sar.md).
+
+Two parts, both fed every tick with the TRUE drone positions (``plant.truth()``: on the
+physics plant a person is found where the drone really was, not where it believed it was):
+
+* :class:`TargetSearch`: the people of ``[targets]``, placed once per trial from the trial
+  seed (``Stream.TARGETS``, index 0), so every mode of a paired trial looks for the same
+  people; detection is ``definite`` (inside a footprint at a tick) or Koopman's
+  inverse-cube law (``exponential``, sweep width W);
+* :class:`SearchTally`: the swept area behind the coverage factor C, the POD(t) series, and
+  the metrics that go into result.json (:meth:`SearchTally.metrics`).
+
+:func:`time_to_coverage` is the pure helper that turns a coverage series into the first
+time each level is reached.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from chaoswarm.algorithm.territory import CoverageGrid, Territory
+from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.plant import Truth
+from chaoswarm.core.rng import Stream, rng_for
+from chaoswarm.mission.draw import MissionSetup
+from chaoswarm.mission.scenario import DetectionLaw, TargetPlacement, TargetsConfig
+
+#: Coverage levels of ``time_to_coverage_s`` (result.json keys are their ``str``).
+COVERAGE_LEVELS = (0.5, 0.8, 0.9, 0.95)
+#: placement "edges": within this many footprint radii (the fleet's widest) of the free area's edge
+EDGE_BAND_RADII = 2.0
+#: placement "clusters": this many Gaussian clusters ...
+N_CLUSTERS = 3
+#: ... each of standard deviation this fraction of √|Ω| per axis
+CLUSTER_SIGMA_FRAC = 0.05
+_BATCH = 4096  #: rejection-sampling batch
+_MAX_BATCHES = 2000
+
+
+def time_to_coverage(
+    times_s: NDArray[np.float64],
+    coverage: NDArray[np.float64],
+    levels: Sequence[float] = COVERAGE_LEVELS,
+) -> dict[str, float | None]:
+    """First time the coverage series reaches each level, or None when it never does.
+
+    Parameters
+    ----------
+    times_s
+        (T,) sample times, s, increasing.
+    coverage
+        (T,) coverage fraction at those times.
+    levels
+        Coverage fractions; the keys of the result are ``str(level)`` ("0.9").
+    """
+    t = np.asarray(times_s, dtype=np.float64)
+    c = np.asarray(coverage, dtype=np.float64)
+    out: dict[str, float | None] = {}
+    for lv in levels:
+        hit = np.flatnonzero(c >= lv)
+        out[str(lv)] = float(t[hit[0]]) if hit.size else None
+    return out
+
+
+def edge_distance_m(territory: Territory, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(k,) distance, metres, from free points (k, 2) to the nearest edge of the free area.
+
+    The edge is Ω's boundary (outer ring and holes) or an obstacle's circle; for a point
+    in the free area the nearest point of a circle part lying outside Ω is never nearer
+    than Ω's boundary, so the minimum over both is the distance to the free area's edge.
+    """
+    xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+    d = shapely.distance(territory.polygon.boundary, shapely.points(xy))
+    ob = territory.obstacles
+    for c, r in zip(ob.center_m, ob.radius_m, strict=True):
+        d = np.minimum(d, np.abs(np.hypot(xy[:, 0] - c[0], xy[:, 1] - c[1]) - r))
+    return np.asarray(d, dtype=np.float64)
+
+
+def place_targets(
+    cfg: TargetsConfig, territory: Territory, band_m: float, rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """(count, 2) positions, metres, of the people: in the free area, by ``cfg.placement``.
+
+    ``band_m`` is the width of the "edges" band. Rejection sampling in batches; a placement
+    that finds too few points (an edge band with no free area) raises ScenarioError.
+    """
+    x0, y0, x1, y1 = territory.bounds_m
+    want = cfg.count
+    got: list[NDArray[np.float64]] = []
+    n = 0
+    if cfg.placement is TargetPlacement.CLUSTERS:
+        centres = _uniform_free(territory, N_CLUSTERS, rng)
+        sigma = CLUSTER_SIGMA_FRAC * math.sqrt(territory.area_m2)
+    for _ in range(_MAX_BATCHES):
+        if n >= want:
+            break
+        if cfg.placement is TargetPlacement.CLUSTERS:
+            k = rng.integers(N_CLUSTERS, size=_BATCH)
+            xy = centres[k] + sigma * rng.standard_normal((_BATCH, 2))
+        else:
+            xy = np.column_stack([rng.uniform(x0, x1, _BATCH), rng.uniform(y0, y1, _BATCH)])
+        ok = territory.free_xy(xy[:, 0], xy[:, 1])
+        if cfg.placement is TargetPlacement.EDGES and ok.any():
+            ok[ok] = edge_distance_m(territory, xy[ok]) <= band_m
+        got.append(xy[ok])
+        n += int(ok.sum())
+    if n < want:
+        raise ScenarioError(
+            "targets.placement", cfg.placement.value, "a placement with room in the free area"
+        )
+    return np.concatenate(got)[:want]
+
+
+def _uniform_free(territory: Territory, k: int, rng: np.random.Generator) -> NDArray[np.float64]:
+    """(k, 2) points uniform over the free area."""
+    return place_targets(TargetsConfig(count=k), territory, 0.0, rng)
+
+
+def koopman_coefficient(sweep_width_m: NDArray[np.float64], speed_mps: NDArray[np.float64]):
+    """Inverse-cube constant c = W² v / (8π), m³/s: the detection rate at range r is c / r³.
+
+    Flown straight at v, a person at lateral range x then meets the hazard 2c / (v x²), so the
+    lateral-range curve is p(x) = 1 − exp(−W² / (4π x²)), whose integral over x is W.
+    """
+    return np.asarray(sweep_width_m, dtype=np.float64) ** 2 * speed_mps / (8.0 * math.pi)
+
+
+class TargetSearch:
+    """The people of one mission and when each was first detected.
+
+    Parameters
+    ----------
+    xy_m
+        (k, 2) positions, metres.
+    law
+        Definite (inside a footprint of radius ``radius_m``) or exponential (inverse cube).
+    radius_m
+        (n,) footprint radii, metres (definite).
+    rate_m3ps
+        (n,) inverse-cube constants c, m³/s (:func:`koopman_coefficient`; exponential).
+    threshold
+        (k,) Exp(1) draws: a person is detected when the accumulated hazard reaches it.
+    tick_s
+        One scan per tick, s.
+    """
+
+    def __init__(
+        self,
+        xy_m: NDArray[np.float64],
+        law: DetectionLaw,
+        radius_m: NDArray[np.float64],
+        rate_m3ps: NDArray[np.float64],
+        threshold: NDArray[np.float64],
+        tick_s: float,
+    ) -> None:
+        self.xy_m = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        self.law = law
+        self.radius_m = np.asarray(radius_m, dtype=np.float64)
+        self.rate_m3ps = np.asarray(rate_m3ps, dtype=np.float64)
+        self.threshold = np.asarray(threshold, dtype=np.float64)
+        self.tick_s = float(tick_s)
+        self.found_t_s = np.full(len(self.xy_m), np.nan)  #: (k,) first detection, s; NaN: not yet
+        self.hazard = np.zeros(len(self.xy_m))  #: (k,) accumulated hazard (exponential)
+        self._left = np.arange(len(self.xy_m))  # people not yet found
+        self.n_found = 0
+
+    @property
+    def total(self) -> int:
+        return len(self.xy_m)
+
+    def scan(self, t_s: float, pos_xy_m: NDArray[np.float64], active: NDArray[np.bool_]) -> None:
+        """One scan at ``t_s`` by the active drones at true positions (n, 2), metres."""
+        idx = self._left
+        act = np.asarray(active, dtype=bool)
+        if idx.size == 0 or not act.any():
+            return
+        p = np.asarray(pos_xy_m, dtype=np.float64)[act]
+        d = self.xy_m[idx, None, :] - p[None, :, :]
+        d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (m, n_active)
+        if self.law is DetectionLaw.DEFINITE:
+            hit = np.any(d2 <= self.radius_m[act] ** 2, axis=1)
+        else:
+            # per-scan probability 1 − exp(−c dt / r³); summed hazards against Exp(1) thresholds
+            r3 = np.maximum(d2, 1e-12) ** 1.5
+            self.hazard[idx] += np.sum(self.rate_m3ps[act] * self.tick_s / r3, axis=1)
+            hit = self.hazard[idx] >= self.threshold[idx]
+        if hit.any():
+            self.found_t_s[idx[hit]] = t_s
+            self.n_found += int(hit.sum())
+            self._left = idx[~hit]
+
+
+def make_target_search(setup: MissionSetup, seed: int) -> TargetSearch | None:
+    """The people of trial ``seed`` under the scenario's ``[targets]``; None when count = 0.
+
+    Placement comes from ``rng_for(seed, Stream.TARGETS, 0)``, the detection thresholds from
+    ``rng_for(seed, Stream.TARGETS, 1)``: both are the same in every mode of a trial.
+    """
+    sc = setup.scenario
+    cfg = sc.targets
+    if cfg.count == 0:
+        return None
+    fleet = setup.fleet
+    radius = fleet.scan_radius_m
+    band = EDGE_BAND_RADII * float(np.max(radius))
+    xy = place_targets(cfg, setup.territory, band, rng_for(seed, Stream.TARGETS, 0))
+    width = fleet.scan_width_m if cfg.sweep_width_m is None else np.full(fleet.n, cfg.sweep_width_m)
+    rate = koopman_coefficient(width, fleet.cruise_speed_mps)
+    threshold = rng_for(seed, Stream.TARGETS, 1).exponential(1.0, cfg.count)
+    return TargetSearch(xy, cfg.detection, radius, rate, threshold, sc.mission.tick_s)
+
+
+class SearchTally:
+    """Swept area (for C), POD(t) and the search-theory metrics of one mission.
+
+    Parameters
+    ----------
+    n_ticks
+        Ticks of the mission (the series have n_ticks + 1 samples).
+    radius_m
+        (n,) footprint radii, metres; a drone sweeps a strip 2 r wide.
+    free_area_m2
+        The free area C is relative to, m² (the grid's free cells × cell²).
+    start_xy_m
+        (n, 2) true start positions, metres.
+    targets
+        The people, or None.
+    """
+
+    def __init__(
+        self,
+        n_ticks: int,
+        radius_m: NDArray[np.float64],
+        free_area_m2: float,
+        start_xy_m: NDArray[np.float64],
+        targets: TargetSearch | None = None,
+    ) -> None:
+        self.width_m = 2.0 * np.asarray(radius_m, dtype=np.float64)
+        self.free_area_m2 = float(free_area_m2)
+        self.targets = targets
+        self.swept_m2 = 0.0
+        self.pod = np.zeros(n_ticks + 1) if targets is not None else None
+        self.c_series = np.zeros(n_ticks + 1)  #: C at each tick (in the series with people)
+        self._prev_xy = np.array(start_xy_m, dtype=np.float64)[:, :2]
+        self._prev_active: NDArray[np.bool_] | None = None
+
+    @classmethod
+    def for_mission(
+        cls, setup: MissionSetup, seed: int, grid: CoverageGrid, start_xy_m: NDArray[np.float64]
+    ) -> SearchTally:
+        """The tally of a mission of ``setup`` under trial ``seed`` (its people, if any).
+
+        C is relative to the grid's free area (free cells × cell²), the denominator of φ.
+        """
+        n_ticks = setup.scenario.mission.n_ticks
+        free_m2 = grid.n_free * grid.cell_size_m**2
+        targets = make_target_search(setup, seed)
+        return cls(n_ticks, setup.fleet.scan_radius_m, free_m2, start_xy_m, targets)
+
+    def record(self, k: int, t_s: float, truth: Truth) -> None:
+        """Tick ``k`` at ``t_s``: add the strip swept since the last tick, then scan for people."""
+        xy = truth.pos_m[:, :2]
+        act = np.asarray(truth.active, dtype=bool)
+        if self._prev_active is not None:
+            moving = act & self._prev_active  # active at both ends of the step
+            step = np.hypot(xy[:, 0] - self._prev_xy[:, 0], xy[:, 1] - self._prev_xy[:, 1])
+            self.swept_m2 += float(np.sum(step[moving] * self.width_m[moving]))
+        self._prev_xy = np.array(xy, dtype=np.float64)
+        self._prev_active = act.copy()
+        self.c_series[k] = self.swept_m2 / self.free_area_m2
+        if self.targets is not None and self.pod is not None:
+            self.targets.scan(t_s, xy, act)
+            self.pod[k] = self.targets.n_found / max(self.targets.total, 1)
+
+    @property
+    def coverage_factor(self) -> float:
+        """C = Σ_i (distance flown while active) × 2 r_i / free area (overlaps count: C may exceed 1)."""
+        return self.swept_m2 / self.free_area_m2
+
+    def metrics(
+        self, times_s: NDArray[np.float64], true_coverage: NDArray[np.float64]
+    ) -> dict[str, Any]:
+        """result.json keys: ``time_to_coverage_s``, ``coverage_factor`` and, with people, the target keys."""
+        out: dict[str, Any] = {
+            "time_to_coverage_s": time_to_coverage(times_s, true_coverage),
+            "coverage_factor": self.coverage_factor,
+        }
+        ts = self.targets
+        if ts is not None:
+            found = ts.found_t_s[np.isfinite(ts.found_t_s)]
+            out.update(
+                targets_total=ts.total,
+                targets_found=int(found.size),
+                time_to_first_detection_s=float(found.min()) if found.size else None,
+                mean_time_to_detection_s=float(found.mean()) if found.size else None,
+            )
+        return out
+
+    def series(self) -> dict[str, NDArray[np.float64]]:
+        """With people, ``pod`` (found fraction) and ``coverage_factor`` (C) at each tick,
+        each (n_ticks + 1,); empty without (result.json of such missions is unchanged)."""
+        if self.pod is None:
+            return {}
+        return {"pod": self.pod, "coverage_factor": self.c_series}
+
+
+__all__ = [
+    "CLUSTER_SIGMA_FRAC",
+    "COVERAGE_LEVELS",
+    "EDGE_BAND_RADII",
+    "N_CLUSTERS",
+    "SearchTally",
+    "TargetSearch",
+    "edge_distance_m",
+    "koopman_coefficient",
+    "make_target_search",
+    "place_targets",
+    "time_to_coverage",
+]
