@@ -41,6 +41,25 @@ PHYSICS_METRICS = (
     "track_error_deg",
 )
 SERIES_STEP_S = 1.0  #: coverage-vs-time samples kept per trial
+#: trials.csv columns of result.json's ``time_to_coverage_s`` (level, column)
+TIME_TO_COVERAGE = ((0.5, "time_to_coverage_50_s"), (0.8, "time_to_coverage_80_s"),
+                    (0.9, "time_to_coverage_90_s"), (0.95, "time_to_coverage_95_s"))  # fmt: skip
+#: Search-theory figures of a trial (docs/metrics.md); pod and the target ones only with [targets]
+SEARCH_METRICS = (
+    "coverage_factor",
+    *(col for _, col in TIME_TO_COVERAGE),
+    "pod",
+    "targets_found",
+    "targets_total",
+    "time_to_first_detection_s",
+    "mean_time_to_detection_s",
+)
+#: those null when never reached (or nobody found): aggregated over the trials that reached them
+NULLABLE_METRICS = (
+    *(col for _, col in TIME_TO_COVERAGE),
+    "time_to_first_detection_s",
+    "mean_time_to_detection_s",
+)
 
 #: The paper's published Table 4 values (adaptive, non-adaptive), in the paper's units.
 PAPER_TABLE4 = {
@@ -111,9 +130,55 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     for k in PHYSICS_METRICS:
         if k in r.extra:
             row[k] = float(r.extra[k])
+    row.update(search_row(r.extra))
     every = max(1, round(SERIES_STEP_S / task.scenario.mission.tick_s))
     row["coverage_series"] = " ".join(f"{c:.5f}" for c in r.coverage_series[::every])
     return row
+
+
+def search_row(extra: dict[str, Any]) -> dict[str, Any]:
+    """A trial's search-theory columns from result.json's figures (None where not reached)."""
+    row: dict[str, Any] = {}
+    if "coverage_factor" in extra:
+        row["coverage_factor"] = float(extra["coverage_factor"])
+    ttc = extra.get("time_to_coverage_s") or {}
+    for level, col in TIME_TO_COVERAGE:
+        if str(level) in ttc:
+            row[col] = ttc[str(level)]
+    if "targets_total" in extra:
+        total, found = int(extra["targets_total"]), int(extra["targets_found"])
+        row.update(
+            targets_total=total,
+            targets_found=found,
+            pod=found / total if total else None,
+            time_to_first_detection_s=extra["time_to_first_detection_s"],
+            mean_time_to_detection_s=extra["mean_time_to_detection_s"],
+        )
+    return row
+
+
+def search_metrics_in(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The :data:`SEARCH_METRICS` that any finished row holds, in that order."""
+    ok = [r for r in rows if r.get("status", "ok") == "ok"]
+    return [k for k in SEARCH_METRICS if any(k in r for r in ok)]
+
+
+def search_summary(rows: Sequence[dict[str, Any]], metrics: Sequence[str]) -> dict[str, Any]:
+    """``<k>_mean``, ``<k>_ci_lo``, ``<k>_ci_hi`` (95 % t-interval) of each metric over ``rows``.
+
+    A null value (a level never reached, nobody found) is left out of the mean and counted:
+    ``<k>_reached`` = the trials that reached it, of ``len(rows)``; the mean is over those.
+    """
+    from chaoswarm.evaluation.stats import mean_ci
+
+    out: dict[str, Any] = {}
+    for k in metrics:
+        vals = [r.get(k) for r in rows]
+        ci = mean_ci(np.array([math.nan if v is None else float(v) for v in vals], dtype=float))
+        out[f"{k}_mean"], out[f"{k}_ci_lo"], out[f"{k}_ci_hi"] = ci.mean, ci.lo, ci.hi
+        if k in NULLABLE_METRICS:
+            out[f"{k}_reached"] = ci.n
+    return out
 
 
 @dataclass(frozen=True)
@@ -278,6 +343,9 @@ def summarise(
         for m in modes
     }
     per_mode = _per_mode(values, len(common))
+    search = search_metrics_in(rows)
+    for m in modes:  # additive keys: C, POD, times to coverage and detection, with their CIs
+        per_mode[m].update(search_summary([by[(t, m)] for t in common], search))
     tests, comparison, record, devs = _tests(values, modes, common)
     bins = {m: coverage_bins(np.clip(values[m]["coverage"], 0, 1)).to_json() for m in modes}
     return ExperimentReport(
@@ -410,7 +478,58 @@ def render_report(rep: ExperimentReport) -> str:
     out += _anomalies(rep)
     if len(modes) >= 3 and rep.comparison:
         out += _kruskal(rep)
+    out += _search_table(rep)
     return "\n".join(out) + "\n"
+
+
+def _ci_cell(d: dict[str, Any], k: str, fmt: str, scale: float = 1.0) -> str:
+    """``mean [lo, hi]`` of metric ``k`` (and ``(k/n)`` for a nullable one), or –."""
+    m = d.get(f"{k}_mean")
+    cell = "–" if m is None else format(scale * m, fmt)
+    lo, hi = d.get(f"{k}_ci_lo"), d.get(f"{k}_ci_hi")
+    if m is not None and lo is not None and hi is not None:
+        cell += f" [{format(scale * lo, fmt)}, {format(scale * hi, fmt)}]"
+    if f"{k}_reached" in d:
+        cell += f" ({d[f'{k}_reached']}/{d['n']})"
+    return cell
+
+
+def _search_table(rep: ExperimentReport) -> list[str]:
+    """The search-theory section: C, POD and times to coverage and detection, per mode."""
+    first = rep.per_mode[rep.modes[0]]
+    if "coverage_factor_mean" not in first:
+        return []
+    people = "pod_mean" in first
+    out = [
+        "",
+        "## Search-theory metrics",
+        "",
+        "Mean [95% CI] over the paired trials. C = swept area / free area (overlaps count). "
+        "A time is the mean over the trials that reached the level (k/n reached it).",
+        "",
+    ]
+    hdr = ["mode", "C", *[f"time to {round(100 * lv)}% (s)" for lv, _ in TIME_TO_COVERAGE]]
+    if people:
+        hdr += ["POD (%)", "1 − e^(−C̄) (%)", "min(C̄, 1) (%)"]
+        hdr += ["first detection (s)", "mean detection (s)"]
+    out += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+    for m in rep.modes:
+        d = rep.per_mode[m]
+        cells = [m, _ci_cell(d, "coverage_factor", ".2f")]
+        cells += [_ci_cell(d, col, ".0f") for _, col in TIME_TO_COVERAGE]
+        if people:
+            c = d.get("coverage_factor_mean")
+            koop = "–" if c is None else f"{100 * (1 - math.exp(-c)):.1f}"
+            ideal = "–" if c is None else f"{100 * min(c, 1.0):.1f}"
+            cells += [_ci_cell(d, "pod", ".1f", 100.0), koop, ideal]
+            cells += [_ci_cell(d, k, ".0f") for k in NULLABLE_METRICS[-2:]]
+        out.append("| " + " | ".join(cells) + " |")
+    if people:
+        out += ["", "Figures: `pod_vs_c.png` (POD against C beside 1 − e^(−C) and min(C, 1)), "
+                "`time_to_coverage.png`."]  # fmt: skip
+    else:
+        out += ["", "Figure: `time_to_coverage.png`."]
+    return out
 
 
 def _is_paper_pair(a: str, b: str) -> tuple[bool, bool]:

@@ -91,7 +91,80 @@ def experiment_plots(out_dir: Path, rows: list[dict], rep) -> list[Path]:
     fig.tight_layout()
     written.append(save_figure_atomic(out_dir / "coverage_vs_time.png", fig, overwrite=True))
     plt.close(fig)
+    written += search_plots(out_dir, ok, modes, rep.scenario)
     return written
+
+
+def search_plots(out_dir: Path, rows: list[dict], modes: Sequence[str], title: str) -> list[Path]:
+    """pod_vs_c.png (with people) and time_to_coverage.png of finished ``rows``, per mode.
+
+    POD against C, one point per trial, beside Koopman's random search 1 − e^(−C) and the
+    ideal parallel sweep min(C, 1); the median time to each coverage level over the trials
+    that reached it, with the interquartile range, labelled with how many reached it.
+    """
+    ok = [r for r in rows if r.get("status") == "ok" and r.get("coverage_factor") is not None]
+    written: list[Path] = []
+    if ok and any(r.get("pod") is not None for r in ok):
+        written.append(_pod_vs_c(Path(out_dir), ok, modes, title))
+    if ok:
+        written.append(_time_to_coverage(Path(out_dir), ok, modes, title))
+    return written
+
+
+def _pod_vs_c(out_dir: Path, ok: list[dict], modes: Sequence[str], title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    c_max = max(1.5, 1.1 * max(r["coverage_factor"] for r in ok))
+    c = np.linspace(0.0, c_max, 200)
+    ax.plot(c, 100 * (1 - np.exp(-c)), "k--", lw=1, label="random search 1 − e^(−C)")
+    ax.plot(c, 100 * np.minimum(c, 1.0), "k:", lw=1, label="parallel sweep min(C, 1)")
+    for m in modes:
+        sub = [r for r in ok if r["mode"] == m and r.get("pod") is not None]
+        x = [r["coverage_factor"] for r in sub]
+        ax.scatter(x, [100 * r["pod"] for r in sub], s=14, alpha=0.7, label=f"{m} (n={len(sub)})")
+    ax.set_xlabel("coverage factor C = swept area / free area")
+    ax.set_ylabel("POD: people found (%)")
+    ax.set_title(f"{title}: POD against C", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = save_figure_atomic(out_dir / "pod_vs_c.png", fig, overwrite=True)
+    plt.close(fig)
+    return path
+
+
+def _time_to_coverage(out_dir: Path, ok: list[dict], modes: Sequence[str], title: str) -> Path:
+    from chaoswarm.evaluation.experiment import TIME_TO_COVERAGE
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for j, m in enumerate(modes):
+        sub = [r for r in ok if r["mode"] == m]
+        for i, (level, col) in enumerate(TIME_TO_COVERAGE):
+            t = np.array([r[col] for r in sub if r.get(col) is not None], dtype=float)
+            x = 100 * level + (j - (len(modes) - 1) / 2) * 0.6  # modes side by side
+            med = float(np.median(t)) if t.size else 0.0
+            if t.size:
+                q1, q3 = np.percentile(t, [25, 75])
+                err = [[med - q1], [q3 - med]]
+                lab = m if i == 0 else None
+                ax.errorbar(x, med, yerr=err, fmt="o", capsize=3, color=f"C{j}", label=lab)
+            ax.annotate(
+                f"{t.size}/{len(sub)}",
+                (x, med),
+                fontsize=6,
+                xytext=(3, 3),
+                textcoords="offset points",
+                color=f"C{j}",
+            )
+    ax.set_xlabel("true coverage level (%)")
+    ax.set_ylabel("time to reach it (s): median, IQR")
+    ax.set_title(f"{title}: time to coverage (k/n trials reached it)", fontsize=9)
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = save_figure_atomic(out_dir / "time_to_coverage.png", fig, overwrite=True)
+    plt.close(fig)
+    return path
 
 
 def compare_plot(out_dir: Path, rows: list[dict[str, Any]], modes: Sequence[str]) -> Path:

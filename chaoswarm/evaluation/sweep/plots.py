@@ -57,6 +57,9 @@ def sweep_plots(
         _heatmap(g, ia, ib, out_dir) for ia, ib in itertools.combinations(range(len(spec.axes)), 2)
     ]
     written += [_curve(g, ia, out_dir) for ia in range(len(spec.axes))]
+    from chaoswarm.evaluation.plots import search_plots  # POD vs C, time to coverage: pooled
+
+    written += search_plots(out_dir, rows, g.modes, spec.name)
     return written
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -377,6 +378,7 @@ def render_report(
             "95% t-interval band; the lower panel is the paired difference with its band."
         )
         out.append("")
+    out += _search_section(points, modes, by)
     fails = [r for r in rows if r.get("status") != "ok"]
     if fails:
         out += ["## Failed runs", ""]
@@ -385,3 +387,46 @@ def render_report(
         ]
         out.append("")
     return "\n".join(out) + "\n"
+
+
+def _search_section(
+    points: Sequence[SweepPoint], modes: Sequence[str], by: dict[tuple[int, str], dict[str, Any]]
+) -> list[str]:
+    """Per point and mode: C, time to 90 % (k/n reached) and, with people, the POD."""
+    if not by or "coverage_factor_mean" not in next(iter(by.values())):
+        return []
+    people = any("pod_mean" in r for r in by.values())
+    hdr = ["point", "mode", "C (±95% CI)", "time to 90% (s)", "reached 90%"]
+    hdr += ["POD % (±95% CI)", "1 − e^(−C̄) %", "min(C̄, 1) %"] if people else []
+    out = ["## Search-theory metrics", ""]
+    out += [
+        "C = swept area / free area; a time is the mean over the runs that reached the level. "
+        "Figures: `pod_vs_c.png`, `time_to_coverage.png` (all points pooled).",
+        "",
+    ]
+    out += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+
+    def pm(r: dict[str, Any], k: str, scale: float, fmt: str) -> str:
+        m, lo = r.get(f"{k}_mean"), r.get(f"{k}_ci_lo")
+        if m is None:
+            return "–"
+        return format(scale * m, fmt) + (
+            "" if lo is None else f" ± {format(scale * (m - lo), fmt)}"
+        )
+
+    for p in points:
+        for m in modes:
+            r = by.get((p.index, m))
+            if r is None:
+                continue
+            c = r.get("coverage_factor_mean")
+            cells = [str(p.index), m, pm(r, "coverage_factor", 1.0, ".2f")]
+            cells += [pm(r, "time_to_coverage_90_s", 1.0, ".0f")]
+            cells += [f"{r.get('time_to_coverage_90_s_reached', 0)}/{r['n']}"]
+            if people:
+                cells += [pm(r, "pod", 100.0, ".1f")]
+                cells += ["–" if c is None else f"{100 * (1 - math.exp(-c)):.1f}"]
+                cells += ["–" if c is None else f"{100 * min(c, 1.0):.1f}"]
+            out.append("| " + " | ".join(cells) + " |")
+    out.append("")
+    return out

@@ -131,11 +131,15 @@ def summarise_sweep(
     primary metric: true coverage on the physics plant, where a ``primary_metric`` column
     says so, the coverage otherwise),
     ``mwu_p``, ``mwu_p_holm`` (Holm over the points), ``a12``, ``wins``, ``losses``, ``ties``.
+    Before that block, the search-theory metrics of the runs (coverage factor, times to
+    coverage, POD and detection times; :func:`chaoswarm.evaluation.experiment.search_summary`).
     Empty (None) where undefined.
     """
+    from chaoswarm.evaluation.experiment import search_metrics_in, search_summary
     from chaoswarm.evaluation.stats import holm
 
     tab = _Table(rows, points)
+    search = search_metrics_in(rows)
     metrics = list(SUMMARY_METRICS) + [
         k for k in SUMMARY_PHYSICS_METRICS if any(k in r for r in rows if r.get("status") == "ok")
     ]
@@ -167,6 +171,8 @@ def summarise_sweep(
             for k in metrics:
                 ci = mean_ci(tab.values([p.index], m, k))
                 d[f"{k}_mean"], d[f"{k}_ci_lo"], d[f"{k}_ci_hi"] = ci.mean, ci.lo, ci.hi
+            # C, POD, times to coverage and detection (nulls counted in <k>_reached): additive
+            d.update(search_summary(list(tab.ok[p.index].get(m, {}).values()), search))
             d.update(block)
             out.append(d)
     return out
