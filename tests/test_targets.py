@@ -82,10 +82,10 @@ def _straight_pass(search: TargetSearch, half_len_m: float, v_mps: float, dt_s: 
 
 def test_inverse_cube_lateral_range_curve_integrates_to_the_sweep_width():
     # People at along-track 0 and lateral ranges x on a fine lattice over [−X, X]; one pass.
-    w, v, dt = 40.0, 12.0, 0.1
+    w, v, dt = 40.0, 12.0, 0.2
     x_max, half_len = 10 * w, 20 * w
-    # a fine lattice where p(x) varies, a coarse one in the far tail (weights dx per person)
-    edges = np.concatenate([np.arange(0.0, 2 * w, 0.02), np.arange(2 * w, x_max + 1e-9, 0.5)])
+    # a fine lattice where p(x) varies, a coarser one in the far tail (weights dx per person)
+    edges = np.concatenate([np.arange(0.0, 2 * w, 0.01), np.arange(2 * w, x_max + 1e-9, 0.1)])
     mid, dx = (edges[1:] + edges[:-1]) / 2, np.diff(edges)
     x, dxs = np.concatenate([-mid, mid]), np.concatenate([dx, dx])
     rng = np.random.default_rng(7)
@@ -384,8 +384,9 @@ def test_random_walk_never_beats_random_search(random_runs):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured: the random walk (5 s legs, 60 m = 1.5 swaths) lags Koopman's random "
-    "search by 10-30 points at C ~ 1 (docs/sar.md); it is not a random search",
+    reason="measured (docs/sar.md): the random walk (5 s legs of 60 m = 1.5 swaths, three "
+    "drones launched 20 m apart) lags 1 − e^(−C) by 17-43 points; at C = 1 its POD is "
+    "29-42 % against 63 %: it re-sweeps its own track and is no random search",
 )
 def test_random_walk_near_random_search(random_runs):
     # The fair tolerance: the lawnmower's 5 points, plus 3σ sampling of 3000 people.
