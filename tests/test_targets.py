@@ -204,6 +204,40 @@ def test_same_seed_same_people_and_detections_every_mode_the_same_people():
     assert {k: r1.extra[k] for k in r1.extra} == {k: r2.extra[k] for k in r2.extra}
 
 
+def test_targets_table_round_trips_through_the_scenario_json():
+    raw = _square(300.0, targets={"placement": "clusters", "detection": "exponential",
+                                  "sweep_width_m": 55.0})  # fmt: skip
+    sc = scenario_from_dict(raw)
+    assert sc.targets == TargetsConfig(
+        2000, TargetPlacement.CLUSTERS, DetectionLaw.EXPONENTIAL, 55.0
+    )
+    assert scenario_from_dict(sc.to_json()) == sc
+    assert sc.fingerprint() != scenario_from_dict({**raw, "targets": {"count": 0}}).fingerprint()
+
+
+@pytest.mark.parametrize("law", list(DetectionLaw))
+def test_detection_in_chunks_and_windows_equals_every_pair(monkeypatch, law):
+    import chaoswarm.mission.targets as tg
+
+    def run():
+        rng = np.random.default_rng(3)
+        xy = rng.uniform(-100, 100, (500, 2))
+        s = TargetSearch(xy, law, np.array([20.0, 25.0, 15.0]),
+                         koopman_coefficient(np.full(3, 40.0), np.full(3, 12.0)),
+                         rng.exponential(1.0, 500), 0.5)  # fmt: skip
+        for k in range(40):
+            pos = np.column_stack([np.full(3, -100.0 + 5 * k), [-30.0, 0.0, 30.0]])
+            s.scan(0.5 * k, pos + rng.normal(0, 10, (3, 2)), np.array([True, k < 20, True]))
+        return s.found_t_s
+
+    once = run()
+    monkeypatch.setattr(tg, "_PAIRS_PER_CHUNK", 7)
+    # every pair, no x-window: the brute-force reference
+    monkeypatch.setattr(TargetSearch, "_near", lambda self, p, act: self._left)
+    assert np.array_equal(run(), once, equal_nan=True)
+    assert 50 < np.count_nonzero(np.isfinite(once)) < 500
+
+
 def test_no_targets_no_target_keys_and_same_fingerprint():
     raw = _square(300.0)
     del raw["targets"]

@@ -40,6 +40,7 @@ N_CLUSTERS = 3
 #: ... each of standard deviation this fraction of √|Ω| per axis
 CLUSTER_SIGMA_FRAC = 0.05
 _BATCH = 4096  #: rejection-sampling batch
+_PAIRS_PER_CHUNK = 1 << 20  #: (person, drone) pairs per detection step
 _MAX_BATCHES = 2000
 
 
@@ -169,6 +170,8 @@ class TargetSearch:
         self.found_t_s = np.full(len(self.xy_m), np.nan)  #: (k,) first detection, s; NaN: not yet
         self.hazard = np.zeros(len(self.xy_m))  #: (k,) accumulated hazard (exponential)
         self._left = np.arange(len(self.xy_m))  # people not yet found
+        self._order = np.argsort(self.xy_m[:, 0], kind="stable")  # people by x, for _near
+        self._xs = self.xy_m[self._order, 0]
         self.n_found = 0
 
     @property
@@ -177,24 +180,43 @@ class TargetSearch:
 
     def scan(self, t_s: float, pos_xy_m: NDArray[np.float64], active: NDArray[np.bool_]) -> None:
         """One scan at ``t_s`` by the active drones at true positions (n, 2), metres."""
-        idx = self._left
         act = np.asarray(active, dtype=bool)
-        if idx.size == 0 or not act.any():
+        if self._left.size == 0 or not act.any():
             return
         p = np.asarray(pos_xy_m, dtype=np.float64)[act]
-        d = self.xy_m[idx, None, :] - p[None, :, :]
-        d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (m, n_active)
-        if self.law is DetectionLaw.DEFINITE:
-            hit = np.any(d2 <= self.radius_m[act] ** 2, axis=1)
-        else:
-            # per-scan probability 1 − exp(−c dt / r³); summed hazards against Exp(1) thresholds
-            r3 = np.maximum(d2, 1e-12) ** 1.5
-            self.hazard[idx] += np.sum(self.rate_m3ps[act] * self.tick_s / r3, axis=1)
-            hit = self.hazard[idx] >= self.threshold[idx]
+        idx = self._left if self.law is not DetectionLaw.DEFINITE else self._near(p, act)
+        if idx.size == 0:
+            return
+        step = max(1, _PAIRS_PER_CHUNK // len(p))  # bound the (people, drones) arrays in memory
+        hit = np.concatenate(
+            [self._hits(idx[i : i + step], p, act) for i in range(0, idx.size, step)]
+        )
         if hit.any():
             self.found_t_s[idx[hit]] = t_s
             self.n_found += int(hit.sum())
-            self._left = idx[~hit]
+            self._left = self._left[np.isnan(self.found_t_s[self._left])]
+
+    def _near(self, p: NDArray[np.float64], act: NDArray[np.bool_]) -> NDArray[np.intp]:
+        """People not yet found within a footprint radius of a drone in x: the only ones a
+        definite scan can find (a sorted-x window per drone, not every pair)."""
+        r = self.radius_m[act]
+        lo = np.searchsorted(self._xs, p[:, 0] - r, side="left")
+        hi = np.searchsorted(self._xs, p[:, 0] + r, side="right")
+        cand = np.unique(np.concatenate([self._order[a:b] for a, b in zip(lo, hi, strict=True)]))
+        return cand[np.isnan(self.found_t_s[cand])]
+
+    def _hits(
+        self, idx: NDArray[np.intp], p: NDArray[np.float64], act: NDArray[np.bool_]
+    ) -> NDArray[np.bool_]:
+        """(m,) which of the people ``idx`` the active drones at ``p`` (n_active, 2) detect now."""
+        d = self.xy_m[idx, None, :] - p[None, :, :]
+        d2 = d[..., 0] ** 2 + d[..., 1] ** 2  # (m, n_active)
+        if self.law is DetectionLaw.DEFINITE:
+            return np.any(d2 <= self.radius_m[act] ** 2, axis=1)
+        # per-scan probability 1 − exp(−c dt / r³); summed hazards against Exp(1) thresholds
+        r3 = np.maximum(d2, 1e-12) ** 1.5
+        self.hazard[idx] += np.sum(self.rate_m3ps[act] * self.tick_s / r3, axis=1)
+        return self.hazard[idx] >= self.threshold[idx]
 
 
 def make_target_search(setup: MissionSetup, seed: int) -> TargetSearch | None:
