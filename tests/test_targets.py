@@ -181,6 +181,13 @@ def test_targets_lie_in_the_free_area(placement):
     if placement is TargetPlacement.UNIFORM:
         # a uniform draw reaches the middle of the free area, far from every edge
         assert edge_distance_m(t, xy).max() > 50.0
+    # occupied 20 m cells: uniform fills nearly all ~290 touched by the free area; 3 clusters of
+    # σ = 0.05·√|Ω| = 17 m keep 99 % of their people within 3σ: 3·π·(52 m)²/(20 m)² ≈ 64 cells
+    cells = len({(int(x // 20), int(y // 20)) for x, y in xy})
+    if placement is TargetPlacement.CLUSTERS:
+        assert cells < 100, cells
+    elif placement is TargetPlacement.UNIFORM:
+        assert cells > 200, cells
 
 
 def test_edge_distance_hand_values():
@@ -437,3 +444,23 @@ def test_edges_band_is_two_scan_radii():
     band = EDGE_BAND_RADII * float(setup.fleet.scan_radius_m.max())
     assert band == 40.0
     assert edge_distance_m(setup.territory, ts.xy_m).max() <= band
+
+
+@pytest.mark.physics
+def test_physics_plant_finds_people_from_the_true_positions():
+    # The SITL plant with consumer GNSS: the loop keeps a truth grid apart from the claimed one,
+    # and the people follow the truth. 8 s of flight; 3 000 uniform people; 4σ binomial + 1 pt.
+    from chaoswarm.mission.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    sc = load_scenario(
+        root / "scenarios" / "ci" / "ci_physics_calm.toml",
+        {"mission.duration_s": 8.0, "targets.count": 3000, "gnss.preset": "consumer"},
+    )
+    r = run_mission(sc)
+    true_phi = r.extra["true_coverage"]
+    found = r.extra["targets_found"] / 3000
+    sigma = math.sqrt(true_phi * (1 - true_phi) / 3000)
+    assert abs(found - true_phi) <= 4 * sigma + 0.01, (found, true_phi)
+    assert r.extra["coverage_factor"] > 0 and len(r.series["pod"]) == len(r.time_s)
+    assert r.extra["time_to_coverage_s"] == time_to_coverage(r.time_s, r.series["true_coverage"])
