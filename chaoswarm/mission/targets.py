@@ -124,7 +124,9 @@ def _uniform_free(territory: Territory, k: int, rng: np.random.Generator) -> NDA
     return place_targets(TargetsConfig(count=k), territory, 0.0, rng)
 
 
-def koopman_coefficient(sweep_width_m: NDArray[np.float64], speed_mps: NDArray[np.float64]):
+def koopman_coefficient(
+    sweep_width_m: NDArray[np.float64], speed_mps: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Inverse-cube constant c = W² v / (8π), m³/s: the detection rate at range r is c / r³.
 
     Flown straight at v, a person at lateral range x then meets the hazard 2c / (v x²), so the
