@@ -133,6 +133,8 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     row.update(search_row(r.extra))
     every = max(1, round(SERIES_STEP_S / task.scenario.mission.tick_s))
     row["coverage_series"] = " ".join(f"{c:.5f}" for c in r.coverage_series[::every])
+    if "pod" in r.series:  # with [targets]: the found fraction on the same 1 s samples
+        row["pod_series"] = " ".join(f"{c:.5f}" for c in np.asarray(r.series["pod"])[::every])
     return row
 
 
@@ -426,22 +428,29 @@ def _with_task_fields(rows, tasks: list[TrialTask]) -> list[dict[str, Any]]:
     return out
 
 
+#: per-trial 1 s series kept out of trials.csv (they go to coverage_series.csv)
+_SERIES_COLUMNS = ("coverage_series", "pod_series")
+
+
 def write_outputs(
     out_dir: Path, rows: list[dict[str, Any]], rep: ExperimentReport, *, plots: bool = True
 ) -> None:
     """trials.csv (one row per trial and mode), coverage_series.csv, summary.json, report.md, PNGs."""
     from chaoswarm.core.files import csv_text, write_json_atomic, write_text_atomic
 
-    table = [{k: v for k, v in r.items() if k != "coverage_series"} for r in rows]
+    table = [{k: v for k, v in r.items() if k not in _SERIES_COLUMNS} for r in rows]
     cols = ["trial", "mode", "plant", "seed", "status", *METRICS]
     extra = sorted({k for r in table for k in r} - set(cols) - {"key", "error"})
     cols += [*extra, "error"]
     write_text_atomic(out_dir / "trials.csv", csv_text(table, cols), overwrite=True)
-    series = ["trial,mode,plant,t_s,coverage"]
+    with_pod = any(r.get("pod_series") for r in rows)
+    series = ["trial,mode,plant,t_s,coverage" + (",pod" if with_pod else "")]
     for r in rows:
         if r.get("status") == "ok" and r.get("coverage_series"):
+            pod = r.get("pod_series", "").split()
             for j, c in enumerate(r["coverage_series"].split()):
-                series.append(f"{r['trial']},{r['mode']},{r['plant']},{j * SERIES_STEP_S:g},{c}")
+                line = f"{r['trial']},{r['mode']},{r['plant']},{j * SERIES_STEP_S:g},{c}"
+                series.append(line + (f",{pod[j] if j < len(pod) else ''}" if with_pod else ""))
     write_text_atomic(out_dir / "coverage_series.csv", "\n".join(series) + "\n", overwrite=True)
     write_json_atomic(out_dir / "summary.json", rep.to_json(), overwrite=True)
     write_text_atomic(out_dir / "report.md", render_report(rep), overwrite=True)

@@ -232,7 +232,7 @@ def runs_columns(spec: SweepSpec, rows: list[dict[str, Any]]) -> list[str]:
     cols = ["point", *spec.paths, "trial", "mode", "plant", "seed", "status", *METRICS]
     phys = [k for k in PHYSICS_METRICS if any(k in r for r in rows)]
     cols += phys
-    skip = {*cols, "key", "error", "coverage_series"}
+    skip = {*cols, "key", "error", "coverage_series", "pod_series"}
     cols += sorted({k for r in rows for k in r} - skip)
     return [*cols, "error"]
 
