@@ -102,6 +102,11 @@ Choices (also in docs/sitl.md):
   the obstacle guard (whose perfect range sensor has the last word); armed per tick only
   when some pair can meet (:meth:`sim3d.guards.NeighbourGuard.arm`);
   ``neighbour_guard_steps`` counts its interventions.
+* **Land mode** (:mod:`sim3d.landing`). ``Commands.land`` is latched at the tick (not sent
+  through the uplink): the drone flies to its launch point, descends by
+  :data:`chaoswarm.core.plant.DESCENT` through the cascade, touches down and is disarmed
+  (out as ``disabled``, no crash), with an event ``landed`` (touchdown speed, hard-landing
+  flag). ``Observation.wind_est_mps`` carries the onboard wind estimates at the tick.
 * **Failures.** A non-finite state (a NaN from a model) raises
   :class:`chaoswarm.core.errors.SimulationFailure` with the reason; an inverted or runaway
   drone is out like a crash, and crashes (ground impact, obstacle, collision) take the
@@ -132,6 +137,7 @@ closest true approach of two flying drones at the tick boundaries, with
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -157,6 +163,7 @@ from .guards import (
     cap_approach,
     geofence_velocity,
 )
+from .landing import LandMode
 from .metrics import (
     TRACK_MIN_SPEED_MPS,
     TRACK_TRANSIENT_S,
@@ -212,9 +219,8 @@ class PhysicsPlant:
         Run the onboard obstacle guard (:class:`sim3d.guards.ObstacleGuard`). On by
         default, as on a real survey drone; off shows what the engine alone does.
     geofence
-        Run the onboard geofence (:class:`sim3d.guards.Geofence` on Ω's outline and
-        holes). On by default; off shows how far the engine's commands carry a physical
-        drone out of Ω.
+        Run the onboard geofence (:class:`sim3d.guards.Geofence` on Ω's outline and holes).
+        On by default; off shows how far the engine's commands carry a drone out of Ω.
     neighbour_guard
         Run the onboard neighbour guard (:class:`sim3d.guards.NeighbourGuard`, on the
         relayed telemetry). On by default, like the other guards; off leaves separation to
@@ -281,6 +287,7 @@ class PhysicsPlant:
             spec.faults, n, self.physics_hz, self._nav.receiver, self._link
         )
         self._events = EventLog()
+        self._landing = LandMode(self._swarm, self.autopilot_hz, self._events)
         self._start()
 
     def _spawn(
@@ -430,6 +437,7 @@ class PhysicsPlant:
         swarm, nav, faults = self._swarm, self._nav, self._faults
         # mission tick: the engine's commands go up; the guards arm for the tick
         self._link.uplink_send(k0, commands, swarm.alive, self._obs.active)
+        self._landing.command(commands.land, swarm.alive)  # land mode (sim3d/landing.py)
         self._arm(dt_s)
         ap_every, fault_steps = self._ap_every, faults.steps
         k = k0
@@ -480,7 +488,7 @@ class PhysicsPlant:
         self._link.uplink_receive(k, self._nbr.views)
         nav.solve(k)  # the last fix propagated by the IMU (lag-free), baro z
         self._ap.estimate_wind(vel, nav, self._swarm.alive)
-        track, speed = self._link.cmd_track, self._link.cmd_speed
+        track, speed, alt = self._landing.setpoints(k * self._dt, nav, truth, self._link)
         if self._fence.near:
             self._fence.note_outside(pos[:, :2], self._swarm.alive)
             if self._fence.enabled:
@@ -495,14 +503,15 @@ class PhysicsPlant:
         # while a breach of the fence's margin is not.
         if self._obstacle.armed:
             track, speed = self._obstacle.apply(pos, vel, track, speed)
-        self._ap.fly(track, speed, self._link.cmd_alt, nav, truth)
+        self._ap.fly(track, speed, alt, nav, truth)
         # The wind at the drones, for the drag of the next autopilot period.
         if not self._wind_steady:
             self._wind_now = self._wind.velocity(k * self._dt, pos)
 
     def _observe(self, arrived: NDArray[np.bool_]) -> Observation:
         active = self._swarm.status == _FLYING
-        return self._link.observation(self._k * self._dt, arrived, active, self._swarm.energy_wh)
+        obs = self._link.observation(self._k * self._dt, arrived, active, self._swarm.energy_wh)
+        return dataclasses.replace(obs, wind_est_mps=self._ap.estimator.estimate_mps.copy())
 
     def _log_tick(self) -> None:
         """Record the per-tick sample of the metrics and series (at the tick boundary)."""

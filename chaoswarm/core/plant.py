@@ -36,6 +36,9 @@ class Commands:
     heading_rad: NDArray[np.float64]  #: (n,) desired ground-track heading
     speed_mps: NDArray[np.float64]  #: (n,) desired ground speed
     altitude_m: NDArray[np.float64]  #: (n,) desired altitude above ground
+    #: (n,) land now (the plant descends by :data:`DESCENT`, then the drone is inactive
+    #: with an event ``landed``); None: nobody lands
+    land: NDArray[np.bool_] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +52,52 @@ class Observation:
     active: NDArray[np.bool_]  #: (n,) alive, airborne, with battery left
     reporting: NDArray[np.bool_]  #: (n,) a fresh report arrived (False in dropouts / loss)
     energy_wh: NDArray[np.float64]  #: (n,) energy used so far
+    #: (n, 2) wind each drone has estimated (east, north), m/s; None: no estimate (calm)
+    wind_est_mps: NDArray[np.float64] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class DescentProfile:
+    """How a plant lands a drone on :attr:`Commands.land`: a vertical-speed schedule.
+
+    Down at ``fast_mps`` above ``slow_below_m``, at ``slow_mps`` below it (the touchdown
+    speed), as PX4's land mode does (MPC_Z_VEL_MAX_DN, then MPC_LAND_SPEED below
+    MPC_LAND_ALT2). The grid plant follows it exactly; the physics plant's land mode
+    (``sim3d.landing``) ramps its altitude setpoint by it; the return-to-launch energy
+    prediction (``chaoswarm.mission.homing``) times the descent by it.
+    """
+
+    fast_mps: float = 1.5  #: descent speed high up, m/s
+    slow_mps: float = 0.5  #: descent speed near the ground (touchdown), m/s
+    slow_below_m: float = 3.0  #: height where the slow phase starts, m
+
+    def rate_mps(self, height_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n,) descent speed at ``height_m`` (n,), m/s (> 0)."""
+        return np.where(np.asarray(height_m) > self.slow_below_m, self.fast_mps, self.slow_mps)
+
+    def time_to_ground_s(self, height_m: NDArray[np.float64] | float) -> NDArray[np.float64]:
+        """Time to descend from ``height_m`` to 0, s: (h − h_s)⁺/v_fast + min(h, h_s)/v_slow."""
+        h = np.maximum(np.asarray(height_m, dtype=np.float64), 0.0)
+        fast = np.maximum(h - self.slow_below_m, 0.0)
+        return fast / self.fast_mps + np.minimum(h, self.slow_below_m) / self.slow_mps
+
+    def height_after(
+        self, height_m: NDArray[np.float64], dt_s: NDArray[np.float64] | float
+    ) -> NDArray[np.float64]:
+        """(n,) height after descending for ``dt_s`` (scalar or (n,)) from ``height_m``, m
+        (0 once landed)."""
+        t = np.maximum(self.time_to_ground_s(height_m) - dt_s, 0.0)  # time still to go
+        t_slow = self.slow_below_m / self.slow_mps
+        fast_t = np.maximum(t - t_slow, 0.0)
+        return (
+            self.slow_below_m * (fast_t > 0.0)
+            + fast_t * self.fast_mps
+            + np.minimum(t, t_slow) * self.slow_mps * (fast_t <= 0.0)
+        )
+
+
+#: the descent every plant flies on a land command
+DESCENT = DescentProfile()
 
 
 @dataclass(frozen=True, slots=True)

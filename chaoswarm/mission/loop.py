@@ -32,6 +32,7 @@ from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.plant import Commands, Event, Observation, Plant, PlantFactory, Truth
 from chaoswarm.core.rng import Stream, rng_for
 from chaoswarm.mission.draw import MissionSetup, prepare
+from chaoswarm.mission.homing import Homing
 from chaoswarm.mission.result import DroneSummary, MissionArrays, MissionResult
 from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
 
@@ -217,6 +218,21 @@ class _Track:
         self.dist += np.sqrt(d_xy[:, 0] + d_xy[:, 1])
         self._prev_xy = truth.pos_m[:, :2].copy()
 
+    def true_phi(self, k: int) -> float:
+        """True coverage at tick ``k`` (the claimed one where the plant reports the truth)."""
+        return float(self.cov[k] if self.truth_grid is None else self.true_cov[k])
+
+    def truncate(self, k: int, truth: Truth) -> None:
+        """End the series at tick ``k`` (the mission ended there, in ``truth``)."""
+        if k < self.n_ticks:
+            self.n_ticks = k
+            self.times, self.cov, self.true_cov = (
+                a[: k + 1] for a in (self.times, self.cov, self.true_cov)
+            )
+            if k % self.every:  # the last tick is always sampled
+                self.traj_t.append(float(self.times[k]))
+                self.traj.append(truth.pos_m.copy())
+
 
 def run_mission(
     scenario: Scenario,
@@ -263,11 +279,15 @@ def run_mission(
         track = _Track(
             n_ticks, mc.trajectory_every, radius, m.truth_grid, plant_obj.truth().pos_m[:, :2]
         )
+        homing = Homing.for_mission(
+            mc, m.setup.fleet, m.claimed, obs, m.setup.altitude_m, m.nav_sigma_m
+        )
         for k in range(n_ticks + 1):
             t = k * tick
             m.claimed.mark(obs.pos_m, radius, obs.active & obs.reporting)
             track.record(k, t, plant_obj.truth(), m.claimed)
-            if k == n_ticks:
+            if homing.ended(obs, track.true_phi(k)) or k == n_ticks:
+                track.truncate(k, plant_obj.truth())  # the real end: every series ends here
                 break
             if k % adapt_every == 0:
                 if m.local is None:
@@ -280,13 +300,14 @@ def run_mission(
             if theta is not eng_src:  # θ changes only on an adaptation: inflate it once then
                 eng_src = theta
                 eng_theta = _inflated(theta, scenario, m)
-            cmds = m.planner.step(obs, eng_theta, tick)
-            obs = plant_obj.step(cmds, tick)
+            cmds = m.planner.step(homing.planner_view(obs), eng_theta, tick)
+            obs = plant_obj.step(homing.commands(obs, cmds), tick)
             events.extend(m.planner.drain_events())
             if on_tick is not None:
                 on_tick(k + 1, n_ticks)
         extra: dict[str, Any] = dict(plant_obj.extra_metrics())
-        events.extend(plant_obj.drain_events())
+        events.extend(plant_obj.drain_events() + homing.drain_events())
+        extra.update(homing.summary(obs, events))
         series = dict(plant_obj.series())
         if m.truth_grid is not None:
             series["true_coverage"] = track.true_cov
@@ -355,7 +376,7 @@ def _assemble(
         mode=m.mode.value,
         plant=m.kind.value,
         seed=m.seed,
-        duration_s=float(mc.n_ticks * mc.tick_s),
+        duration_s=float(track.times[-1]),  # the real end (duration, coverage, battery)
         coverage=claimed.phi,
         region_coverage=claimed.region_coverage(mc.region_cells, mc.region_threshold),
         distance_m=float(dist.sum()),

@@ -146,6 +146,12 @@ class MissionConfig:
         False  #: inflate SAFE_DISTANCE and z by 3σ of the navigation solution
     )
     trajectory_every: int = 10  #: keep one truth sample every this many ticks for plots
+    #: end the mission once true coverage reaches this fraction (None: fly to duration_s)
+    stop_at_coverage: float | None = None
+    #: a drone goes home when its energy left less the energy home reaches this fraction
+    #: of battery_wh (chaoswarm.mission.homing; docs/sar.md)
+    battery_reserve: float = 0.2
+    return_to_launch: bool = True  #: false: drones search until their battery runs out
 
     def __post_init__(self) -> None:
         _finite("duration_s", self.duration_s, lo=L.MIN_TICK_S, hi=L.MAX_DURATION_S)
@@ -181,6 +187,12 @@ class MissionConfig:
         if not 1 <= self.trajectory_every <= L.MAX_TICKS:
             raise ScenarioError(
                 "trajectory_every", self.trajectory_every, f"an integer in [1, {L.MAX_TICKS}]"
+            )
+        if self.stop_at_coverage is not None:
+            _finite("stop_at_coverage", self.stop_at_coverage, lo=0.0, hi=1.0, strict_lo=True)
+        if not 0.0 <= self.battery_reserve < 1.0:  # NaN fails both comparisons
+            raise ScenarioError(
+                "battery_reserve", self.battery_reserve, "a fraction of battery_wh in [0, 1)"
             )
 
     @property

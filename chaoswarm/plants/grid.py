@@ -20,6 +20,12 @@ Each tick (``step(commands, dt_s)``), vectorised over drones:
 
 Altitude commands are ignored: the grid is 2-D; airborne drones are at ``altitude_m``.
 
+Landing (``Commands.land``): a drone told to land stops where it is (speed 0, so it draws
+hover power P(0)), descends by :data:`chaoswarm.core.plant.DESCENT` (1.5 m/s, then
+0.5 m/s below 3 m) and, at the touchdown instant within the step, becomes inactive with an
+event ``landed`` (``touchdown_mps`` = the profile's slow speed, ``distance_from_launch_m``).
+A land command is latched: the descent goes on whatever later commands say.
+
 Cost: moves are resolved by :class:`chaoswarm.plants.moves.MoveResolver` (exact segment
 test only where a conservative clearance bound cannot decide). The energy check skips the
 per-drone flight time while every drone can afford a whole step at an upper bound of its
@@ -38,7 +44,7 @@ from chaoswarm.algorithm.territory import Territory
 from chaoswarm.core.angles import wrap_angle
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
 from chaoswarm.core.fleet import Fleet
-from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec, Truth
+from chaoswarm.core.plant import DESCENT, Commands, Event, Observation, PlantSpec, Truth
 from chaoswarm.plants.energy import FleetPower, PowerModel
 from chaoswarm.plants.moves import MoveResolver
 
@@ -126,6 +132,10 @@ class GridPlant:
         self._events: list[tuple[float, int]] = []
         self._n_drained = 0
         self._moves = MoveResolver(territory, n)
+        self._start_m = pos.copy()
+        self._height_m = np.full(n, self.altitude_m)  #: (n,) height above ground, m
+        self._landing = np.zeros(n, dtype=bool)  #: (n,) descending on a land command
+        self._landed: list[Event] = []
 
     @classmethod
     def from_spec(cls, spec: PlantSpec) -> GridPlant:
@@ -199,8 +209,15 @@ class GridPlant:
         if not all_act:
             speed = np.where(act, speed, 0.0)
 
+        landing = self._latch_landing(commands.land, act)
+        if landing is not None:  # a landing drone hovers down where it is
+            speed = np.where(landing, 0.0, speed)
+
         # 3. Time each drone can still fly in this step on its remaining energy.
         t_fly, runs_out = self._flight_time(speed, act, all_act, dt_s)
+        if landing is not None:  # ... and a landing drone flies only until touchdown
+            t_down = np.where(landing, DESCENT.time_to_ground_s(self._height_m), np.inf)
+            t_fly = np.minimum(t_fly, t_down)
 
         # 4. Move with boundary/obstacle handling.
         step_len = speed * t_fly
@@ -214,6 +231,8 @@ class GridPlant:
 
         # 5. Energy at the speed actually flown.
         empty = self._use_energy(ground_speed, t_fly, runs_out, act, all_act)
+        if landing is not None:
+            empty = empty | self._descend(landing, t_fly, t_down, empty)
         n_empty = np.count_nonzero(empty)
 
         self._pos_m = moved
@@ -230,6 +249,39 @@ class GridPlant:
             self._speed_mps = ground_speed
         self._t_s += dt_s
         return self.observe()
+
+    def _latch_landing(
+        self, land: NDArray[np.bool_] | None, act: NDArray[np.bool_]
+    ) -> NDArray[np.bool_] | None:
+        """(n,) drones descending this step (a land command is latched); None: nobody."""
+        if land is not None:
+            self._landing |= np.asarray(land, dtype=bool).reshape(-1) & act
+        if not self._landing.any():
+            return None
+        return self._landing & act
+
+    def _descend(
+        self,
+        landing: NDArray[np.bool_],
+        t_fly: NDArray[np.float64],
+        t_down: NDArray[np.float64],
+        empty: NDArray[np.bool_],
+    ) -> NDArray[np.bool_]:
+        """Lower the landing drones by the step's flight time; (n,) who touched down.
+
+        A drone whose battery ran out on the way down is a battery-empty drone, not a landing.
+        """
+        self._height_m = np.where(
+            landing, DESCENT.height_after(self._height_m, t_fly), self._height_m
+        )
+        down = landing & (t_down <= t_fly) & ~empty
+        for i in np.flatnonzero(down):
+            d = float(np.hypot(*(self._pos_m[i] - self._start_m[i])))
+            detail = {"touchdown_mps": DESCENT.slow_mps, "distance_from_launch_m": round(d, 6)}
+            self._landed.append(Event(self._t_s + float(t_down[i]), "landed", int(i), detail))
+        self._landing &= ~(down | empty)
+        self._height_m[down | empty] = 0.0
+        return down
 
     def _checked_commands(
         self, commands: Commands, dt_s: float
@@ -300,7 +352,7 @@ class GridPlant:
         n = self.n_drones
         pos = np.empty((n, 3))
         pos[:, :2] = self._pos_m
-        pos[:, 2] = np.where(self._active, self.altitude_m, 0.0)
+        pos[:, 2] = np.where(self._active, self._height_m, 0.0)
         vel = np.zeros((n, 3))
         vel[:, :2] = self._vel_mps
         return Truth(pos_m=pos, vel_mps=vel, active=self._active.copy())
@@ -328,10 +380,11 @@ class GridPlant:
         }
 
     def drain_events(self) -> list[Event]:
-        """Battery-empty landings since the last call, as mission events."""
+        """Battery-empty landings and commanded landings since the last call, as events."""
         new = self._events[self._n_drained :]
         self._n_drained = len(self._events)
-        return [Event(t, "battery_empty", d) for t, d in new]
+        landed, self._landed = self._landed, []
+        return [Event(t, "battery_empty", d) for t, d in new] + landed
 
     def close(self) -> None:
         """Nothing to release."""

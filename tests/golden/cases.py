@@ -13,6 +13,12 @@ SWEEP = SC / "ci" / "ci_sweep.toml"
 GRID_MODES = ("adaptive", "fixed", "lawnmower", "random", "levy", "frontier")
 #: keys that measure the wall clock, not the mission
 WALL_KEYS = frozenset({"wall_time_s", "rtf"})
+#: result keys added after the recording (issue #13's return to launch): not in it, so not
+#: compared, until a re-recording adds them; every recorded number is still compared
+NEW_KEYS = frozenset(
+    {"mission_end", "drones_returned", "depleted_in_air", "energy_left_wh"}
+    | {"battery_reserve", "battery_reserve_wh", "return_to_launch", "stop_at_coverage"}
+)
 
 
 @dataclass(frozen=True)
@@ -45,7 +51,7 @@ def fly(case: Case) -> dict[str, Any]:
     sc = load_scenario(SC / case.scenario)
     res = run_mission(sc, mode=case.mode, plant=case.plant, seed=case.seed)
     out = res.deterministic_json()
-    for k in WALL_KEYS:
+    for k in WALL_KEYS | NEW_KEYS:
         out.pop(k, None)
     return out
 
