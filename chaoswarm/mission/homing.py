@@ -152,23 +152,35 @@ class HomeEnergy:
 
 
 _NEIGHBOURS = np.array(
-    [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], dtype=np.intp
-)  #: (9, 2) the cell itself and its 8 neighbours, (dy, dx)
+    [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx], dtype=np.intp
+)  #: (8, 2) the 8 neighbours of a cell, (dy, dx)
+
+
+def clear_cells(grid: CoverageGrid) -> NDArray[np.bool_]:
+    """(ny, nx) cells whose centre and four corners are free: a path between the centres of
+    two such neighbours keeps about half a cell from any obstacle or edge of Ω (a path
+    through cells that are free only at the centre can graze an obstacle and stall)."""
+    ok = grid.free.copy()
+    h = 0.5 * grid.cell_size_m
+    for sx in (-h, h):
+        for sy in (-h, h):
+            ok &= grid.territory.free_xy(grid.centers_x + sx, grid.centers_y + sy)
+    return ok
 
 
 class HomePaths:
     """The way home around obstacles: shortest 8-connected paths over the free cells.
 
-    One distance field per drone (Dijkstra from its home cell over the cells whose centre
-    is free; a diagonal step only where both side cells are free, so a path never cuts an
-    obstacle's corner). A drone heads for the neighbour cell c (or its own) minimising
+    One distance field per drone (Dijkstra from its home cell over the ``free`` cells,
+    :func:`clear_cells` in a mission; a diagonal step only where both side cells are free
+    too, so a path never cuts an obstacle's corner). A drone heads for the neighbour cell c of its own minimising
     |p − c| + D(c), or straight home once that cell is within one diagonal of home; the
     distance home is that sum (≥ the straight line: the prediction stays on the safe side).
 
     Parameters
     ----------
     free
-        (ny, nx) cells whose centre is free.
+        (ny, nx) cells a path may use.
     origin_m, cell_m
         (2,) lower-left corner of the grid and the cell edge, m.
     home_m
@@ -192,7 +204,7 @@ class HomePaths:
         node = free.copy()
         node[home_ij[:, 0], home_ij[:, 1]] = True
         rows, cols, w = [], [], []
-        for dy, dx in _NEIGHBOURS[_NEIGHBOURS.any(axis=1)]:
+        for dy, dx in _NEIGHBOURS:
             a = node[max(0, -dy) : ny - max(0, dy), max(0, -dx) : nx - max(0, dx)]
             b = node[max(0, dy) : ny - max(0, -dy), max(0, dx) : nx - max(0, -dx)]
             ok = a & b
@@ -219,12 +231,12 @@ class HomePaths:
         """(n,) distance home along the path, m, and the track to fly now, rad."""
         ny, nx = self._shape
         n = pos_m.shape[0]
-        nb = self._cells(pos_m)[:, None, :] + _NEIGHBOURS[None]  # (n, 9, 2)
+        nb = self._cells(pos_m)[:, None, :] + _NEIGHBOURS[None]  # (n, 8, 2)
         inside = (nb >= 0).all(axis=2) & (nb[..., 0] < ny) & (nb[..., 1] < nx)
         flat = np.where(inside, nb[..., 0] * nx + nb[..., 1], 0)
         field = np.take_along_axis(self.field_m, flat, axis=1)
         field = np.where(inside, field, np.inf)
-        centre = self._origin + (nb[..., ::-1] + 0.5) * self._cell  # (n, 9, 2) x, y
+        centre = self._origin + (nb[..., ::-1] + 0.5) * self._cell  # (n, 8, 2) x, y
         cost = np.hypot(*(centre - pos_m[:, None, :]).transpose(2, 0, 1)) + field
         best = np.argmin(cost, axis=1)
         rows = np.arange(n)
@@ -310,7 +322,7 @@ class Homing:
             fleet.max_turn_rate_radps,
             land_radius_m=land_radius_m,
         )
-        paths = HomePaths(grid.free, grid.origin_m, grid.cell_size_m, obs0.pos_m)
+        paths = HomePaths(clear_cells(grid), grid.origin_m, grid.cell_size_m, obs0.pos_m)
         return cls(
             fleet, energy, paths, altitude_m,
             reserve=mission.battery_reserve, return_to_launch=mission.return_to_launch,
