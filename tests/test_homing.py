@@ -14,6 +14,7 @@ from chaoswarm.core.airframes import load_airframe
 from chaoswarm.core.fleet import Fleet, FleetGroup
 from chaoswarm.core.plant import DESCENT, Commands
 from chaoswarm.mission.homing import (
+    APPROACH_DECEL_MPS2,
     APPROACH_TAU_S,
     LAND_RADIUS_M,
     HomeEnergy,
@@ -72,7 +73,8 @@ def test_energy_home_at_constant_power_is_hand_derived() -> None:
     assert he.airspeed_mps[0] == v  # P/V falls with V: the max-range speed is the cap
     leg = he.leg(np.array([d]), np.zeros(1), np.zeros((1, 2)), h)
     t_descent = (h - 3.0) / 1.5 + 3.0 / 0.5  # DESCENT: 1.5 m/s, 0.5 m/s below 3 m: 24 s
-    t_approach = APPROACH_TAU_S * math.log(v * APPROACH_TAU_S / LAND_RADIUS_M)
+    tau, a = APPROACH_TAU_S, APPROACH_DECEL_MPS2  # brake at a, then v = d / τ below 2aτ = 6 m/s
+    t_approach = v / (2 * a) + tau * math.log(2 * a * tau * tau / LAND_RADIUS_M)
     expect = p_w * (d / v + math.pi / omega + t_approach + t_descent) / 3600.0
     assert leg.energy_wh[0] == pytest.approx(expect, rel=1e-12)
     assert t_descent == pytest.approx(float(DESCENT.time_to_ground_s(h)))
@@ -85,9 +87,9 @@ def test_head_wind_costs_the_wind_triangle_and_the_margin_scales() -> None:
     leg = he.leg(np.full(2, d), np.zeros(2), wind, 10.0)
     assert leg.ground_speed_mps[0] == pytest.approx(6.0)
     np.testing.assert_allclose(leg.airspeed_mps, [v, v])
-    # only the cruise term d / g differs between the two drones (the approach: τ ln(gτ/r))
+    # the cruise term d / g and the braking g / 2a differ (both still reach 2aτ = 6 m/s)
     cruise = 1.1 * p_w * d * (1 / 6.0 - 1 / 10.0) / 3600.0
-    approach = 1.1 * p_w * APPROACH_TAU_S * math.log(6.0 / 10.0) / 3600.0
+    approach = 1.1 * p_w * (6.0 - 10.0) / (2 * APPROACH_DECEL_MPS2) / 3600.0
     assert leg.energy_wh[0] - leg.energy_wh[1] == pytest.approx(cruise + approach, rel=1e-12)
     # a wind the drone cannot beat: it never gets home
     hopeless = he.leg(np.full(2, d), np.zeros(2), np.full((2, 2), [-12.0, 0.0]), 10.0)

@@ -28,8 +28,12 @@ from chaoswarm.plants.energy import FleetPower, PowerModel
 
 #: the prediction is multiplied by 1 + this: power-model error, wind changes on the way home
 RETURN_MARGIN = 0.1
-#: near home the commanded speed is min(v_return, d / τ): an exponential approach, s
+#: near home the commanded speed is min(v_return, sqrt(2 a d), d / τ): braking at a, then an
+#: exponential approach with time constant τ, s
 APPROACH_TAU_S = 1.5
+APPROACH_DECEL_MPS2 = 2.0  #: a: the braking the approach asks for, m/s² (a multirotor's few)
+#: ... and the land command goes up only below this reported speed (no overshoot), m/s
+LAND_MAX_SPEED_MPS = 2.0
 #: the land command goes up once the reported distance home is below max(this, 3 σ_nav), m
 LAND_RADIUS_M = 2.0
 
@@ -81,13 +85,17 @@ class HomeEnergy:
     air speed is |g u − w|). Energy::
 
         E = (1 + margin) [ P(V_air) (d / g + π / ω)                 cruise, and a turn-about
-                         + P(0) (τ ln⁺(g τ / r) + t_descent(h)) ]   approach, descent
+                         + P(0) (t_approach + t_descent(h)) ]       approach, descent
+
+        t_approach = g / (2 a) + τ ln⁺(min(g, 2 a τ) τ / r)
 
     P the electrical power of the Zeng et al. model, d the distance home along the path,
-    ω the turn rate (a drone flying away first turns round: π/ω at cruise power), τ and r
-    the approach time constant and the land radius (the speed min(g, d/τ) takes
-    τ ln(g τ / r) to close the last g τ metres; at hover power, the most any speed below
-    V_a draws), t_descent the time :data:`chaoswarm.core.plant.DESCENT` takes from height
+    ω the turn rate (a drone flying away first turns round: π/ω at cruise power);
+    t_approach the time the approach speed min(g, sqrt(2 a d), d/τ) adds to d/g: braking
+    at a from g costs g/(2a) more than cruising the same distance, and the exponential
+    part closes the last v τ metres (v = min(g, 2aτ), where the two laws meet) to the land
+    radius r in τ ln(v τ / r); charged at hover power, the most any speed below V_a draws.
+    t_descent is the time :data:`chaoswarm.core.plant.DESCENT` takes from height
     h (at hover power: an upper bound, a descent needs less induced power than a hover).
 
     Parameters
@@ -96,8 +104,9 @@ class HomeEnergy:
         (n) the drones' power models.
     max_speed_mps, turn_rate_radps
         (n,) fastest each drone flies, m/s, and its turn rate, rad/s.
-    approach_tau_s, land_radius_m
-        τ and r of the approach (:data:`APPROACH_TAU_S`, :data:`LAND_RADIUS_M`).
+    approach_tau_s, approach_decel_mps2, land_radius_m
+        τ, a and r of the approach (:data:`APPROACH_TAU_S`, :data:`APPROACH_DECEL_MPS2`,
+        :data:`LAND_RADIUS_M`).
     margin
         Relative margin on the prediction (:data:`RETURN_MARGIN`).
     descent
@@ -111,6 +120,7 @@ class HomeEnergy:
         turn_rate_radps: NDArray[np.float64],
         *,
         approach_tau_s: float = APPROACH_TAU_S,
+        approach_decel_mps2: float = APPROACH_DECEL_MPS2,
         land_radius_m: float = LAND_RADIUS_M,
         margin: float = RETURN_MARGIN,
         descent: DescentProfile = DESCENT,
@@ -118,6 +128,7 @@ class HomeEnergy:
         self.max_speed_mps = np.asarray(max_speed_mps, dtype=np.float64)
         self.turn_s = np.pi / np.asarray(turn_rate_radps, dtype=np.float64)  #: (n,) π/ω, s
         self.approach_tau_s, self.land_radius_m = float(approach_tau_s), float(land_radius_m)
+        self.approach_decel_mps2 = float(approach_decel_mps2)
         self._power = FleetPower(models, self.max_speed_mps)
         best = {m.name: m.max_range_speed_mps() for m in models}
         #: (n,) return air speed V_a, m/s
@@ -145,8 +156,9 @@ class HomeEnergy:
         with np.errstate(divide="ignore", invalid="ignore"):
             t_cruise = np.where(distance_m > 0.0, distance_m / g, 0.0)  # inf: cannot make it
         t_down = self.descent.time_to_ground_s(np.full(distance_m.shape, float(height_m)))
-        tau = self.approach_tau_s
-        t_approach = tau * np.log(np.maximum(g * tau / self.land_radius_m, 1.0))
+        tau, a = self.approach_tau_s, self.approach_decel_mps2
+        v_exp = np.minimum(g, 2.0 * a * tau)  # where sqrt(2 a d) meets d / τ
+        t_approach = g / (2.0 * a) + tau * np.log(np.maximum(v_exp * tau / self.land_radius_m, 1.0))
         joules = self.power_w(air) * (t_cruise + self.turn_s) + self.hover_w * (t_approach + t_down)
         return ReturnLeg(g, air, (1.0 + self.margin) * joules / 3600.0)
 
@@ -362,7 +374,8 @@ class Homing:
         v_home = np.where(
             leg.ground_speed_mps > 0.0, leg.ground_speed_mps, self.energy.max_speed_mps
         )
-        speed = np.minimum(v_home, d_m / APPROACH_TAU_S)
+        a = self.energy.approach_decel_mps2
+        speed = np.minimum(np.minimum(v_home, d_m / APPROACH_TAU_S), np.sqrt(2.0 * a * d_m))
         heading = np.where(ret, track, np.where(landing, obs.heading_rad, cmds.heading_rad))
         return Commands(
             heading_rad=heading,
@@ -379,6 +392,7 @@ class Homing:
             return
         d_m, track = self._home_vector(obs.pos_m)
         arrived = (phase == RETURNING) & (d_m < self.land_radius_m)
+        arrived &= obs.speed_mps < LAND_MAX_SPEED_MPS
         phase[arrived] = LANDING
         search = np.flatnonzero(phase == SEARCHING)
         if search.size == 0:
