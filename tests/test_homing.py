@@ -178,6 +178,15 @@ def test_same_seed_same_mission(returned) -> None:
     assert again.deterministic_json() == res.deterministic_json()
 
 
+def test_the_check_screen_skips_no_return(returned, monkeypatch) -> None:
+    import chaoswarm.mission.homing as homing
+
+    sc, res = returned
+    monkeypatch.setattr(homing, "CHECK_MAX_GAP_S", 0.0)  # check every tick
+    every_tick = run_mission(sc)
+    assert every_tick.deterministic_json() == res.deterministic_json()
+
+
 def test_without_return_drones_run_empty(tmp_path: Path) -> None:
     res = run_mission(_scenario(tmp_path, extra="return_to_launch = false"))
     s = res.summary()

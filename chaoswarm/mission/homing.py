@@ -36,6 +36,8 @@ APPROACH_DECEL_MPS2 = 2.0  #: a: the braking the approach asks for, m/s² (a mul
 LAND_MAX_SPEED_MPS = 2.0
 #: the land command goes up once the reported distance home is below max(this, 3 σ_nav), m
 LAND_RADIUS_M = 2.0
+#: the reserve check runs at most this far apart while the slack is large, s (see Homing)
+CHECK_MAX_GAP_S = 5.0
 
 SEARCHING, RETURNING, LANDING, DOWN = 0, 1, 2, 3  #: a drone's phase (DOWN: landed or lost)
 
@@ -134,6 +136,7 @@ class HomeEnergy:
         #: (n,) return air speed V_a, m/s
         self.airspeed_mps = np.minimum([best[m.name] for m in models], self.max_speed_mps)
         self.hover_w = self._power.electric_power_w(np.zeros(len(models)))  #: (n,) P(0), W
+        self.bound_w = self._power.bound_w  #: (n,) upper bound of the power at any speed, W
         self.margin = float(margin)
         self.descent = descent
 
@@ -185,9 +188,10 @@ class HomePaths:
 
     One distance field per drone (Dijkstra from its home cell over the ``free`` cells,
     :func:`clear_cells` in a mission; a diagonal step only where both side cells are free
-    too, so a path never cuts an obstacle's corner). A drone heads for the neighbour cell c of its own minimising
-    |p − c| + D(c), or straight home once that cell is within one diagonal of home; the
-    distance home is that sum (≥ the straight line: the prediction stays on the safe side).
+    too, so a path never cuts an obstacle's corner). A drone heads for the neighbour cell c
+    of its own minimising |p − c| + D(c), or straight home once that cell is within one
+    diagonal of home; the distance home is that sum (≥ the straight line: the prediction
+    stays on the safe side).
 
     Parameters
     ----------
@@ -311,6 +315,9 @@ class Homing:
         self.phase = np.full(n, SEARCHING, dtype=np.int8)  #: (n,) SEARCHING, RETURNING, ...
         self.end: str = "duration"  #: why the mission ended
         self._events: list[Event] = []
+        self._n_search = self._n_up = n  # drones searching; not DOWN (a Python int each)
+        self._next_check_s = -np.inf  # when the reserve check runs next
+        self._route: tuple[Observation, NDArray[np.float64], NDArray[np.float64]] | None = None
 
     @classmethod
     def for_mission(
@@ -349,27 +356,24 @@ class Homing:
         if self.stop_at_coverage is not None and true_coverage >= self.stop_at_coverage:
             self.end = "coverage"
             return True
-        if not np.any(self.phase == SEARCHING) and not np.any(
-            (self.phase == RETURNING) | (self.phase == LANDING)
-        ):
+        if self._n_up == 0:
             self.end = "battery"  # nobody searches, and nobody is still on the way down
             return True
         return False
 
     def planner_view(self, obs: Observation) -> Observation:
         """``obs`` with the drones that no longer search marked inactive."""
-        searching = self.phase == SEARCHING
-        if searching.all():
+        if self._n_search == self.phase.size:
             return obs
-        return dataclasses.replace(obs, active=obs.active & searching)
+        return dataclasses.replace(obs, active=obs.active & (self.phase == SEARCHING))
 
     def commands(self, obs: Observation, cmds: Commands) -> Commands:
         """The planner's ``cmds`` with the returning and landing drones' replaced."""
+        if self._n_search == self._n_up:  # nobody returning or landing
+            return cmds
         ret = self.phase == RETURNING
         landing = self.phase == LANDING
-        if not (ret.any() or landing.any()):
-            return cmds
-        d_m, track = self._home_vector(obs.pos_m)
+        d_m, track = self._home_vector(obs)
         leg = self.energy.leg(d_m, track, self._wind(obs), self.altitude_m)
         v_home = np.where(
             leg.ground_speed_mps > 0.0, leg.ground_speed_mps, self.energy.max_speed_mps
@@ -387,19 +391,42 @@ class Homing:
     def _update(self, obs: Observation) -> None:
         """Phases from this observation: lost or landed drones, arrivals, new returns."""
         phase = self.phase
-        phase[~obs.active] = DOWN  # landed, lost, crashed or empty
+        if np.count_nonzero(obs.active) != self._n_up:
+            phase[~obs.active] = DOWN  # landed, lost, crashed or empty
+            self._recount()
         if not self.return_to_launch:
             return
-        d_m, track = self._home_vector(obs.pos_m)
-        arrived = (phase == RETURNING) & (d_m < self.land_radius_m)
-        arrived &= obs.speed_mps < LAND_MAX_SPEED_MPS
-        phase[arrived] = LANDING
-        search = np.flatnonzero(phase == SEARCHING)
-        if search.size == 0:
+        moving = self._n_up > self._n_search
+        due = obs.t_s >= self._next_check_s and self._n_search > 0
+        if not (due or moving):
             return
+        d_m, track = self._home_vector(obs)
+        if moving:
+            slow = (d_m < self.land_radius_m) & (obs.speed_mps < LAND_MAX_SPEED_MPS)
+            phase[(phase == RETURNING) & slow] = LANDING
+        if due:
+            self._check_reserve(obs, d_m, track)
+
+    def _recount(self) -> None:
+        self._n_search = int(np.count_nonzero(self.phase == SEARCHING))
+        self._n_up = int(np.count_nonzero(self.phase != DOWN))
+
+    def _check_reserve(
+        self, obs: Observation, d_m: NDArray[np.float64], track: NDArray[np.float64]
+    ) -> None:
+        """Send home the searching drones whose energy left less the energy home reached
+        the reserve; schedule the next check.
+
+        The next check comes after half the time the smallest slack s = left − E_home −
+        reserve can last: s falls at most at (P_bound + (1 + m) P(V_air) v_max / g) / 3600
+        Wh/s (the most the drone draws, plus E_home growing as fast as the drone can fly
+        away), so no crossing is skipped; at most :data:`CHECK_MAX_GAP_S` apart.
+        """
+        phase = self.phase
         leg = self.energy.leg(d_m, track, self._wind(obs), self.altitude_m)
         left_wh = self.battery_wh - obs.energy_wh
-        go = (phase == SEARCHING) & (left_wh - leg.energy_wh <= self.reserve_wh)
+        slack = left_wh - leg.energy_wh - self.reserve_wh
+        go = (phase == SEARCHING) & (slack <= 0.0)
         for i in np.flatnonzero(go):  # a few events per mission
             detail = {
                 "predicted_home_wh": round(float(leg.energy_wh[i]), 6),
@@ -408,12 +435,27 @@ class Homing:
             }
             self._events.append(Event(float(obs.t_s), "return", int(i), detail))
         phase[go] = RETURNING
+        self._recount()
+        e = self.energy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            away = (
+                (1.0 + e.margin)
+                * e.power_w(leg.airspeed_mps)
+                * e.max_speed_mps
+                / leg.ground_speed_mps
+            )
+            rate_whps = (e.bound_w + away) / 3600.0
+            last = np.where(phase == SEARCHING, 0.5 * slack / rate_whps, np.inf)
+        gap = float(np.min(last, initial=CHECK_MAX_GAP_S))
+        self._next_check_s = obs.t_s + (gap if np.isfinite(gap) and gap > 0.0 else 0.0)
 
-    def _home_vector(
-        self, pos_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(n,) distance and track home from the reported positions, m and rad."""
-        return self.paths.route(np.nan_to_num(np.asarray(pos_m, dtype=np.float64), nan=0.0))
+    def _home_vector(self, obs: Observation) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(n,) distance and track home from the reported positions, m and rad (once per
+        observation: the phase update and the commands share it)."""
+        if self._route is None or self._route[0] is not obs:
+            pos = np.nan_to_num(np.asarray(obs.pos_m, dtype=np.float64), nan=0.0)
+            self._route = (obs, *self.paths.route(pos))
+        return self._route[1], self._route[2]
 
     @staticmethod
     def _wind(obs: Observation) -> NDArray[np.float64]:
