@@ -32,6 +32,7 @@ from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.plant import Commands, Event, Observation, Plant, PlantFactory, Truth
 from chaoswarm.core.rng import Stream, rng_for
 from chaoswarm.mission.draw import MissionSetup, prepare
+from chaoswarm.mission.homing import Homing
 from chaoswarm.mission.result import DroneSummary, MissionArrays, MissionResult
 from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
 from chaoswarm.mission.targets import SearchTally
@@ -204,6 +205,15 @@ class _Track:
         self.dist = np.zeros(start_xy_m.shape[0])
         self._prev_xy = start_xy_m.copy()
 
+    @classmethod
+    def for_mission(cls, m: _Parts, truth: Truth) -> _Track:
+        """The bookkeeping of mission ``m`` from its launch ``truth``, with its search tally."""
+        mc = m.setup.scenario.mission
+        start = truth.pos_m[:, :2]
+        search = SearchTally.for_mission(m.setup, m.seed, m.claimed, m.setup.start_pos_m)
+        radius = m.setup.fleet.scan_radius_m
+        return cls(mc.n_ticks, mc.trajectory_every, radius, m.truth_grid, start, search)
+
     def record(self, k: int, t: float, truth: Truth, claimed: CoverageGrid) -> None:
         """Tick ``k`` at ``t`` s: mark the truth grid, sample the series, add the distance."""
         tg = self.truth_grid
@@ -228,6 +238,23 @@ class _Track:
     def true_coverage(self) -> NDArray[np.float64]:
         """(n_ticks + 1,) true coverage: the truth grid's, or the claimed where the plant reports truth."""
         return self.cov if self.truth_grid is None else self.true_cov
+
+    def true_phi(self, k: int) -> float:
+        """True coverage at tick ``k`` (the claimed one where the plant reports the truth)."""
+        return float(self.cov[k] if self.truth_grid is None else self.true_cov[k])
+
+    def truncate(self, k: int, truth: Truth) -> None:
+        """End the series at tick ``k`` (the mission ended there, in ``truth``)."""
+        if k < self.n_ticks:
+            self.n_ticks = k
+            self.times, self.cov, self.true_cov = (
+                a[: k + 1] for a in (self.times, self.cov, self.true_cov)
+            )
+            if self.search is not None:
+                self.search.truncate(k)
+            if k % self.every:  # the last tick is always sampled
+                self.traj_t.append(float(self.times[k]))
+                self.traj.append(truth.pos_m.copy())
 
 
 def run_mission(
@@ -272,17 +299,16 @@ def run_mission(
     try:
         obs = plant_obj.observe()
         last_pos = np.array(plant_obj.truth().pos_m[:, :2], dtype=np.float64)  # the launch
-        track = _Track(
-            n_ticks, mc.trajectory_every, radius, m.truth_grid, plant_obj.truth().pos_m[:, :2]
-        )
-        track.search = search = SearchTally.for_mission(
-            m.setup, m.seed, m.claimed, m.setup.start_pos_m
+        track = _Track.for_mission(m, plant_obj.truth())
+        homing = Homing.for_mission(
+            mc, m.setup.fleet, m.claimed, obs, m.setup.altitude_m, m.nav_sigma_m
         )
         for k in range(n_ticks + 1):
             t = k * tick
             m.claimed.mark(obs.pos_m, radius, obs.active & obs.reporting)
             track.record(k, t, plant_obj.truth(), m.claimed)
-            if k == n_ticks:
+            if homing.ended(obs, track.true_phi(k)) or k == n_ticks:
+                track.truncate(k, plant_obj.truth())  # the real end: every series ends here
                 break
             if k % adapt_every == 0:
                 if m.local is None:
@@ -295,21 +321,31 @@ def run_mission(
             if theta is not eng_src:  # θ changes only on an adaptation: inflate it once then
                 eng_src = theta
                 eng_theta = _inflated(theta, scenario, m)
-            cmds = m.planner.step(obs, eng_theta, tick)
-            obs = plant_obj.step(cmds, tick)
+            cmds = m.planner.step(homing.planner_view(obs), eng_theta, tick)
+            obs = plant_obj.step(homing.commands(obs, cmds), tick)
             events.extend(m.planner.drain_events())
             if on_tick is not None:
                 on_tick(k + 1, n_ticks)
-        extra: dict[str, Any] = dict(plant_obj.extra_metrics())
-        events.extend(plant_obj.drain_events())
-        series = dict(plant_obj.series())
-        if m.truth_grid is not None:
-            series["true_coverage"] = track.true_cov
-        extra.update(search.metrics(track.times, track.true_coverage))
-        series.update(search.series())
+        events.extend(plant_obj.drain_events() + homing.drain_events())
+        extra, series = _figures(m, track, homing, obs, events)
     finally:
         plant_obj.close()
     return _assemble(scenario, m, track, obs, events, extra, series, wall0)
+
+
+def _figures(
+    m: _Parts, track: _Track, homing: Homing, obs: Observation, events: list[Event]
+) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
+    """The mission's summary figures and per-tick series: the plant's, the return's, the search's."""
+    extra: dict[str, Any] = dict(m.plant.extra_metrics())
+    extra.update(homing.summary(obs, events))
+    series = dict(m.plant.series())
+    if m.truth_grid is not None:
+        series["true_coverage"] = track.true_cov
+    if track.search is not None:
+        extra.update(track.search.metrics(track.times, track.true_coverage))
+        series.update(track.search.series())
+    return extra, series
 
 
 def _inflated(theta: Params, scenario: Scenario, m: _Parts) -> Params:
@@ -372,7 +408,7 @@ def _assemble(
         mode=m.mode.value,
         plant=m.kind.value,
         seed=m.seed,
-        duration_s=float(mc.n_ticks * mc.tick_s),
+        duration_s=float(track.times[-1]),  # the real end (duration, coverage, battery)
         coverage=claimed.phi,
         region_coverage=claimed.region_coverage(mc.region_cells, mc.region_threshold),
         distance_m=float(dist.sum()),

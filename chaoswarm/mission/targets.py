@@ -303,6 +303,12 @@ class SearchTally:
             self.targets.scan(t_s, xy, act)
             self.pod[k] = self.targets.n_found / max(self.targets.total, 1)
 
+    def truncate(self, k: int) -> None:
+        """End the per-tick series at tick ``k`` (the mission ended there)."""
+        self.c_series = self.c_series[: k + 1]
+        if self.pod is not None:
+            self.pod = self.pod[: k + 1]
+
     @property
     def coverage_factor(self) -> float:
         """C = Σ_i (distance flown while active) × 2 r_i / free area (overlaps count: C may exceed 1)."""
