@@ -99,6 +99,19 @@ def test_experiment_aggregates_search_metrics(tmp_path: Path):
     assert "## Search-theory metrics" in report and "(0/3)" in report
     for f in ("pod_vs_c.png", "time_to_coverage.png", "metrics_box.png"):
         assert (out / f).stat().st_size > 1000, f
+    # whole-mission columns: 60 s never reaches the reserve, nobody goes home
+    assert {r["mission_end"] for r in rows} == {"duration"}
+    assert all(r["drones_returned"] == "0" and r["depleted_in_air"] == "0" for r in rows)
+    for r in rows:  # energy left = the fleet's battery less what the drones used
+        left = float(r["battery_wh"]) - float(r["energy_wh"])
+        assert float(r["energy_left_wh"]) == pytest.approx(left, rel=1e-9)
+    assert "How the missions ended" in report
+    # POD(t) beside the coverage in coverage_series.csv, ending at each trial's POD
+    series = _csv(out / "coverage_series.csv")
+    for r in rows:
+        mine = [s for s in series if s["trial"] == r["trial"] and s["mode"] == r["mode"]]
+        assert len(mine) == 61 and float(mine[0]["pod"]) <= float(mine[-1]["pod"])
+        assert float(mine[-1]["pod"]) == pytest.approx(float(r["pod"]), abs=1e-5)
 
 
 def test_sweep_summarises_search_metrics_with_and_without_people(tmp_path: Path):

@@ -53,7 +53,14 @@ SEARCH_METRICS = (
     "targets_total",
     "time_to_first_detection_s",
     "mean_time_to_detection_s",
+    "drones_returned",
+    "depleted_in_air",
+    "energy_left_wh",
+    "mission_duration_s",
 )
+#: whole-mission figures of result.json (return to launch, docs/sar.md), copied as they are
+RETURN_KEYS = ("mission_end", "drones_returned", "depleted_in_air", "energy_left_wh",
+               "battery_reserve_wh")  # fmt: skip
 #: those null when never reached (or nobody found): aggregated over the trials that reached them
 NULLABLE_METRICS = (
     *(col for _, col in TIME_TO_COVERAGE),
@@ -131,6 +138,9 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
         if k in r.extra:
             row[k] = float(r.extra[k])
     row.update(search_row(r.extra))
+    row.update({k: r.extra[k] for k in RETURN_KEYS if k in r.extra})
+    row["battery_wh"] = float(np.sum(setup.fleet.battery_wh))  # the fleet's, for energy left
+    row["mission_duration_s"] = r.duration_s  # the real end (coverage or battery may end early)
     every = max(1, round(SERIES_STEP_S / task.scenario.mission.tick_s))
     row["coverage_series"] = " ".join(f"{c:.5f}" for c in r.coverage_series[::every])
     if "pod" in r.series:  # with [targets]: the found fraction on the same 1 s samples
@@ -533,11 +543,26 @@ def _search_table(rep: ExperimentReport) -> list[str]:
             cells += [_ci_cell(d, "pod", ".1f", 100.0), koop, ideal]
             cells += [_ci_cell(d, k, ".0f") for k in NULLABLE_METRICS[-2:]]
         out.append("| " + " | ".join(cells) + " |")
+    out += _return_table(rep)
     if people:
         out += ["", "Figures: `pod_vs_c.png` (POD against C beside 1 − e^(−C) and min(C, 1)), "
                 "`time_to_coverage.png`."]  # fmt: skip
     else:
         out += ["", "Figure: `time_to_coverage.png`."]
+    return out
+
+
+def _return_table(rep: ExperimentReport) -> list[str]:
+    """Whole missions' end (return to launch): how long, drones home, energy left, per mode."""
+    if "drones_returned_mean" not in rep.per_mode[rep.modes[0]]:
+        return []
+    out = ["", "How the missions ended (mean [95% CI]; docs/sar.md, Return to launch):", "",
+           "| mode | mission duration (s) | drones home | depleted in air | energy left (Wh) |",
+           "|---|---|---|---|---|"]  # fmt: skip
+    for m in rep.modes:
+        d = rep.per_mode[m]
+        keys = ("mission_duration_s", "drones_returned", "depleted_in_air", "energy_left_wh")
+        out.append(f"| {m} | " + " | ".join(_ci_cell(d, k, ".1f") for k in keys) + " |")
     return out
 
 
