@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import shapely
@@ -34,51 +33,15 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 from shapely.geometry import LineString, Point
 
+from chaoswarm.algorithm.baseline_base import BaselinePlanner, WaypointFollower
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import Params
 from chaoswarm.algorithm.territory import CoverageGrid
 from chaoswarm.core.angles import wrap_angle
-from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec
+from chaoswarm.core.plant import Commands, Observation, PlantSpec
 
 
-def _heading_to(pos: NDArray[np.float64], target: NDArray[np.float64]) -> NDArray[np.float64]:
-    d = target - pos
-    return np.arctan2(d[..., 1], d[..., 0])
-
-
-@dataclass
-class _Base:
-    setup: PlantSpec
-    grid: CoverageGrid
-    rng: np.random.Generator
-
-    def __post_init__(self) -> None:
-        n = self.setup.fleet.n
-        self.heading = self.setup.start_heading_rad.copy()
-        self.last_pos: NDArray[np.float64] | None = None
-        self.altitude = np.full(n, self.setup.altitude_m)
-        self._events: list[Event] = []
-
-    def drain_events(self) -> list[Event]:
-        out, self._events = self._events, []
-        return out
-
-    def _blocked(self, obs: Observation, dt_s: float) -> NDArray[np.bool_]:
-        """Drones that moved less than a tenth of their commanded step (pressed on a wall)."""
-        if self.last_pos is None:
-            blocked = np.zeros(len(obs.pos_m), bool)
-        else:
-            moved = np.linalg.norm(obs.pos_m - self.last_pos, axis=1)
-            blocked = moved < 0.1 * self.setup.fleet.cruise_speed_mps * dt_s
-        self.last_pos = obs.pos_m.copy()
-        return blocked & obs.active
-
-    def _commands(self, obs: Observation) -> Commands:
-        speed = np.where(obs.active, self.setup.fleet.cruise_speed_mps, 0.0)
-        return Commands(self.heading.copy(), speed, self.altitude.copy())
-
-
-class RandomWalk(_Base):
+class RandomWalk(BaselinePlanner):
     """Uniform random heading every ``leg_s``; re-drawn at once when blocked."""
 
     leg_s: float = 5.0
@@ -97,7 +60,7 @@ class RandomWalk(_Base):
         return self._commands(obs)
 
 
-class LevyWalk(_Base):
+class LevyWalk(BaselinePlanner):
     """Lévy walk: power-law leg lengths (μ = 2), uniform headings."""
 
     mu: float = 2.0
@@ -127,36 +90,7 @@ class LevyWalk(_Base):
         return self._commands(obs)
 
 
-class _WaypointFollower(_Base):
-    """Flies each drone along its own waypoint list."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        self.routes: list[NDArray[np.float64]] = [
-            np.zeros((0, 2)) for _ in range(self.setup.fleet.n)
-        ]
-        self.idx = np.zeros(self.setup.fleet.n, dtype=int)
-        self.reach_m = max(0.5 * self.grid.cell_size_m, 2.0)
-
-    def _follow(self, obs: Observation, dt_s: float) -> None:
-        for i in np.flatnonzero(obs.active):
-            route = self.routes[i]
-            while self.idx[i] < len(route) and np.linalg.norm(
-                route[self.idx[i]] - obs.pos_m[i]
-            ) < max(self.reach_m, self.setup.fleet.cruise_speed_mps[i] * dt_s):
-                self.idx[i] += 1
-            if self.idx[i] >= len(route):
-                self._route_done(i, obs)
-                route = self.routes[i]
-            if len(route):
-                self.heading[i] = _heading_to(obs.pos_m[i], route[min(self.idx[i], len(route) - 1)])
-
-    def _route_done(self, i: int, obs: Observation) -> None:
-        self.routes[i] = self.routes[i][::-1].copy()
-        self.idx[i] = 0
-
-
-class Lawnmower(_WaypointFollower):
+class Lawnmower(WaypointFollower):
     """Boustrophedon sweeps of equal-free-area strips, one per drone."""
 
     def __post_init__(self) -> None:
@@ -246,7 +180,7 @@ class Lawnmower(_WaypointFollower):
         return self._commands(obs)
 
 
-class Frontier(_WaypointFollower):
+class Frontier(WaypointFollower):
     """Greedy nearest-frontier exploration along 8-connected grid paths."""
 
     replan_s: float = 2.0
