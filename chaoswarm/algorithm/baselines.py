@@ -4,11 +4,12 @@ Each baseline is a :class:`chaoswarm.mission.loop.Planner`: it reads only the ob
 (reported positions) and the shared coverage grid, and outputs heading / speed /
 altitude commands, exactly like the chaotic engine. θ is ignored.
 
-* ``lawnmower`` — boustrophedon coverage (Choset 2000): the free area is cut into one
-  vertical strip of equal free area per drone; each drone sweeps its strip in lanes
-  one scan width apart, alternating direction; a lane is clipped to the free space
-  (obstacle discs and holes split it) and a leg that would cross an obstacle detours
-  around it on an arc.
+* ``lawnmower`` — boustrophedon coverage (Choset 2000), in
+  :mod:`chaoswarm.algorithm.lawnmower`: one serpentine tour of lanes one swath apart over
+  the free area, cut into equal-length pieces, one per drone, each flown from its end
+  nearest the drone's launch; the strips a lost or returning drone leaves are re-planned
+  among the drones that remain. ``lawnmower_static`` flies the same plan and never
+  re-plans.
 * ``random`` — a random walk: a uniform random heading held for ``leg_s`` seconds, a new
   one at once when the drone is blocked (Brownian-like search, the usual null model).
 * ``levy`` — a Lévy walk (Viswanathan et al. 1999): leg lengths from a power law
@@ -22,22 +23,19 @@ altitude commands, exactly like the chaotic engine. θ is ignored.
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
-import shapely
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
-from shapely.geometry import LineString, Point
 
 from chaoswarm.algorithm.baseline_base import BaselinePlanner, WaypointFollower
+from chaoswarm.algorithm.lawnmower import Lawnmower, LawnmowerStatic
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.params import Params
 from chaoswarm.algorithm.territory import CoverageGrid
-from chaoswarm.core.angles import wrap_angle
 from chaoswarm.core.plant import Commands, Observation, PlantSpec
 
 
@@ -87,96 +85,6 @@ class LevyWalk(BaselinePlanner):
             k = int(new.sum())
             self.heading[new] = self.rng.uniform(-math.pi, math.pi, k)
             self.remaining[new] = self._draw_lengths(k)
-        return self._commands(obs)
-
-
-class Lawnmower(WaypointFollower):
-    """Boustrophedon sweeps of equal-free-area strips, one per drone."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        t = self.setup.area
-        discs = [
-            Point(c).buffer(r + 2.0, quad_segs=8)
-            for c, r in zip(t.obstacles.center_m, t.obstacles.radius_m, strict=True)
-        ]
-        self.free_poly = t.polygon.difference(shapely.union_all(discs)) if discs else t.polygon
-        self.discs = list(zip(t.obstacles.center_m, t.obstacles.radius_m, strict=True))
-        n = self.setup.fleet.n
-        x0, y0, x1, y1 = t.bounds_m
-        # Strip edges at equal free area: invert the cumulative free-cell count along x.
-        col = self.grid.free.sum(axis=0).astype(float)
-        cum = np.concatenate([[0.0], np.cumsum(col)])
-        xs = x0 + np.arange(len(cum)) * self.grid.cell_size_m
-        edges = np.interp(np.linspace(0, cum[-1], n + 1), cum, xs)
-        edges[0], edges[-1] = x0, x1
-        order = np.argsort(self.setup.start_pos_m[:, 0])  # nearest strip to each drone's launch
-        for rank, i in enumerate(order):
-            w = float(self.setup.fleet.scan_width_m[i])
-            self.routes[i] = self._strip_route(
-                edges[rank], edges[rank + 1], y0, y1, w, self.setup.start_pos_m[i]
-            )
-
-    def _strip_route(
-        self, xa: float, xb: float, y0: float, y1: float, w: float, start: NDArray
-    ) -> NDArray:
-        strip = self.free_poly.intersection(shapely.box(xa, y0, xb, y1))
-        lanes = np.arange(y0 + w / 2, y1, w)
-        pts: list[tuple[float, float]] = []
-        flip = False
-        for y in lanes:
-            cut = strip.intersection(LineString([(xa - 1, y), (xb + 1, y)]))
-            segs = [
-                g
-                for g in getattr(cut, "geoms", [cut])
-                if isinstance(g, LineString) and not g.is_empty
-            ]
-            ivals = sorted(
-                (min(s.coords[0][0], s.coords[-1][0]), max(s.coords[0][0], s.coords[-1][0]))
-                for s in segs
-            )
-            if flip:
-                ivals = [(b, a) for a, b in reversed(ivals)]
-            for a, b in ivals:
-                pts += [(a, y), (b, y)]
-            flip = not flip
-        if not pts:
-            return np.asarray([start])
-        route = np.asarray(pts)
-        if np.linalg.norm(route[-1] - start) < np.linalg.norm(route[0] - start):
-            route = route[::-1]
-        return self._detour(route)
-
-    def _detour(self, route: NDArray) -> NDArray:
-        """Insert arc waypoints where a leg crosses an obstacle disc."""
-        out = [route[0]]
-        for a, b in itertools.pairwise(route):
-            seg = LineString([a, b])
-            for c, r in self.discs:
-                if seg.distance(Point(c)) < r + 1.0:
-                    out.extend(self._arc(a, b, c, r + 0.5 * self.grid.cell_size_m + 2.0))
-            out.append(b)
-        return np.asarray(out)
-
-    def _arc(self, a: NDArray, b: NDArray, c: NDArray, rad: float) -> list[NDArray]:
-        t0, t1 = math.atan2(a[1] - c[1], a[0] - c[0]), math.atan2(b[1] - c[1], b[0] - c[0])
-        sweep = float(wrap_angle(t1 - t0))
-        best: list[NDArray] = []
-        best_free = -1
-        for s in (
-            sweep,
-            sweep - math.copysign(2 * math.pi, sweep),
-        ):  # the short way round, then the long
-            ang = t0 + s * np.linspace(0.15, 0.85, 6)
-            p = c + rad * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-            n_free = int(self.setup.area.free_xy(p[:, 0], p[:, 1]).sum())
-            if n_free > best_free:
-                best, best_free = list(p), n_free
-        return best
-
-    def step(self, obs: Observation, theta: Params, dt_s: float) -> Commands:
-        self._blocked(obs, dt_s)
-        self._follow(obs, dt_s)
         return self._commands(obs)
 
 
@@ -279,6 +187,7 @@ class Frontier(WaypointFollower):
 
 _BASELINES = {
     Mode.LAWNMOWER: Lawnmower,
+    Mode.LAWNMOWER_STATIC: LawnmowerStatic,
     Mode.RANDOM: RandomWalk,
     Mode.LEVY: LevyWalk,
     Mode.FRONTIER: Frontier,

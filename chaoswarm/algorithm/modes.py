@@ -10,9 +10,11 @@ class Mode(StrEnum):
 
     ADAPTIVE = "adaptive"  #: chaotic engine + adaptive controller (the paper's method)
     FIXED = "fixed"  #: chaotic engine with the Table 1 baseline θ, no adaptation
-    LAWNMOWER = "lawnmower"  #: boustrophedon baseline
+    LAWNMOWER = "lawnmower"  #: boustrophedon baseline that re-plans a lost drone's strips
     RANDOM = "random"  #: random-walk baseline
     LEVY = "levy"  #: Lévy-walk baseline
     FRONTIER = "frontier"  #: greedy nearest-frontier baseline
     #: chaotic engine + one adaptive controller per drone on its neighbourhood's profile
     ADAPTIVE_LOCAL = "adaptive_local"
+    #: the lawnmower's plan without its re-plan (a lost drone's strips stay unflown)
+    LAWNMOWER_STATIC = "lawnmower_static"

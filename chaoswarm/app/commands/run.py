@@ -15,7 +15,9 @@ from chaoswarm.app.replay_cmd import add_visual_options
 def add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario")
     p.add_argument(
-        "--mode", help="adaptive | fixed | lawnmower | random | levy | frontier | adaptive_local"
+        "--mode",
+        help="adaptive | fixed | lawnmower | random | levy | frontier | adaptive_local"
+        " | lawnmower_static",
     )
     p.add_argument("--plant", help="grid | physics")
     p.add_argument("--seed", type=nonneg_int)
