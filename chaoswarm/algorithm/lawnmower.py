@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Point
 
 from chaoswarm.algorithm.baseline_base import WaypointFollower
@@ -208,13 +209,19 @@ class TransitRouter:
             w.append(np.full(int(keep.sum()), c * math.hypot(dx, dy)))
         m = len(self.nodes)
         r, cc, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
-        self.graph = csr_matrix((ww, (r, cc)), shape=(m, m))
+        g = csr_matrix((ww, (r, cc)), shape=(m, m))
+        self.graph = (g + g.T).tocsr()  # both directions once, not converted on every search
+        self.tree = cKDTree(self.nodes) if m else None
 
     def nearest_node(self, p: NDArray[np.float64]) -> int:
         """Index of the lattice point nearest ``p`` (-1 on a lattice with no point)."""
-        if len(self.nodes) == 0:
+        if self.tree is None:
             return -1
-        return int(np.argmin(np.linalg.norm(self.nodes - p, axis=1)))
+        # The tree's few nearest, then the lowest index among the exactly nearest (a lane end
+        # is often equidistant from four lattice points: the choice must not depend on the tree).
+        _, cand = self.tree.query(p, k=min(8, len(self.nodes)))
+        cand = np.sort(np.atleast_1d(cand))
+        return int(cand[np.argmin(np.linalg.norm(self.nodes[cand] - p, axis=1))])
 
     def clear(self, p: NDArray[np.float64], q: NDArray[np.float64]) -> bool:
         """True when the straight leg p → q keeps ``sight_m`` of clearance."""
@@ -233,7 +240,7 @@ class TransitRouter:
         if (not force and self.clear(p, q)) or len(self.nodes) == 0:
             return []
         src, dst = self.nearest_node(p), self.nearest_node(q)
-        _, pred = dijkstra(self.graph, directed=False, indices=src, return_predecessors=True)
+        pred = self._tree_to(src, dst, 3.0 * float(np.hypot(*(q - p))) + 50.0)
         if dst != src and pred[dst] < 0:
             return []  # not connected: fly straight, the plant slides along the wall
         path = [dst]
@@ -243,6 +250,14 @@ class TransitRouter:
         if force:
             return [nodes[0], *self._pulled([*nodes, q])[1:-1]]
         return self._pulled([p, *nodes, q])[1:-1]
+
+    def _tree_to(self, src: int, dst: int, limit_m: float) -> NDArray[np.int32]:
+        """Shortest-path predecessors from ``src``, searched out to ``limit_m`` first (fast),
+        the whole lattice when ``dst`` lies farther."""
+        _, pred = dijkstra(self.graph, indices=src, return_predecessors=True, limit=limit_m)
+        if dst != src and pred[dst] < 0:
+            _, pred = dijkstra(self.graph, indices=src, return_predecessors=True)
+        return pred
 
     def _pulled(self, pts: list[NDArray[np.float64]]) -> list[NDArray[np.float64]]:
         """The path shortened: from each kept point, jump to the farthest point in clear sight."""
@@ -341,10 +356,10 @@ class LawnmowerStatic(WaypointFollower):
         self.wp_kind[i] = np.insert(self.wp_kind[i], j, [_VIA] * k)
 
     def step(self, obs: Observation, theta: Params, dt_s: float) -> Commands:
-        for i in np.flatnonzero(self._blocked(obs, dt_s)):
-            if not self.done[i]:
-                self._unblock(int(i), obs.pos_m[i])
         ok = obs.active & obs.reporting & np.all(np.isfinite(obs.pos_m), axis=1)
+        # A stale report (GNSS dropout, lost link) looks like a drone that did not move.
+        for i in np.flatnonzero(self._blocked(obs, dt_s) & ok & ~self.done):
+            self._unblock(int(i), obs.pos_m[i])
         self.seen_m[ok] = obs.pos_m[ok]
         lost = np.flatnonzero(self.was_active & ~obs.active)
         self.was_active &= obs.active
