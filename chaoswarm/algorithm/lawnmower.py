@@ -4,7 +4,8 @@ The plan (docs/baselines.md, "The lawnmower"):
 
 1. **Strips.** Lanes run along the longer side of Ω's bounding box, one swath apart (the
    smallest scan width of the fleet, 2 × the scan radius, so any drone can fly any strip
-   without a gap); the outer lanes lie half a swath inside the box. Each lane is clipped to
+   without a gap): ⌈H / swath⌉ lanes, evenly spaced, the outer ones half a swath inside the
+   box (exactly one swath apart when H is a whole number of swaths). Each lane is clipped to
    the free area (Ω minus holes and obstacle discs grown by 2 m): every free interval is a
    *strip*, flown from half a swath inside each end (the footprint reaches the end).
 2. **Tour and partition.** The strips form one serpentine tour (lane by lane, alternating
@@ -14,9 +15,10 @@ The plan (docs/baselines.md, "The lawnmower"):
 3. **Ordering and assignment.** A piece is flown from whichever of its two ends is nearer
    the drone's launch point; pieces go to drones by the assignment that minimises the total
    launch-to-first-strip transit (Hungarian method, ``scipy.optimize.linear_sum_assignment``).
-4. **Transit.** A leg that would leave the free area (an obstacle, a hole or a concave
-   boundary in the way) follows the shortest 8-connected path through cell centres with
-   half a cell diagonal of clearance, shortened by keeping the farthest point in clear sight.
+4. **Transit.** A straight leg is kept when it stays a turn radius (v / ω) inside the free
+   area; otherwise (an obstacle, a hole or a concave boundary in the way) it follows the
+   shortest 8-connected path on a half-cell lattice (:class:`TransitRouter`). A drone pressed
+   on a wall re-routes to its next waypoint along the lattice.
 5. **Re-plan** (``lawnmower`` only, not ``lawnmower_static``). When a drone turns inactive
    in the observation (lost, empty, returning home), its unflown strips (the rest of the
    strip it was on, from its last reported position, and every strip after it) go, one by
