@@ -287,6 +287,7 @@ def test_from_spec_uses_the_spec() -> None:
         start_pos_m=np.array([[10.0, 10.0], [20.0, 30.0]]),
         start_heading_rad=np.array([0.5, -0.5]),
         altitude_m=40.0,
+        faults=(),
     )
     g = GridPlant.from_spec(setup)  # type: ignore[arg-type]
     np.testing.assert_array_equal(g.observe().pos_m, setup.start_pos_m)
@@ -302,3 +303,62 @@ def test_drain_events_reports_each_landing_once() -> None:
     assert [(e.kind, e.drone) for e in ev] == [("battery_empty", 0)]
     assert ev[0].t_s == pytest.approx(0.05 * 3600.0 / M300.hover_power_w)
     assert g.drain_events() == []
+
+
+# -- faults -----------------------------------------------------------------------------
+def _faulty(faults) -> GridPlant:
+    f = fleet(3)
+    pos, head = np.array([[10.0, 20.0], [10.0, 50.0], [10.0, 80.0]]), np.zeros(3)
+    return GridPlant(Territory(SQUARE), f, pos, head, 30.0, [M300] * 3, faults=faults)
+
+
+def test_drone_loss_switches_the_drone_off_at_its_time() -> None:
+    from chaoswarm.core.config import DroneLoss
+
+    g = _faulty([DroneLoss(drone=1, at_s=2.0)])
+    for _ in range(8):  # 8 × 0.5 s at 5 m/s east: the loss falls on the step starting at 2 s
+        o = g.step(cmd([0.0] * 3, [5.0] * 3), 0.5)
+    assert o.active.tolist() == [True, False, True] and o.reporting.tolist() == [True, False, True]
+    np.testing.assert_allclose(o.pos_m[:, 0], [30.0, 20.0, 30.0])  # lost after 4 steps of 2.5 m
+    e_lost = g.energy_wh[1]
+    g.step(cmd([0.0] * 3, [5.0] * 3), 0.5)
+    assert g.energy_wh[1] == e_lost  # switched off: no more energy, no battery-empty landing
+    ev = g.drain_events()
+    assert [(e.kind, e.drone, e.t_s) for e in ev] == [("drone_loss", 1, 2.0)]
+
+
+def test_link_blackout_and_gnss_dropout_silence_reports_in_their_window() -> None:
+    from chaoswarm.core.config import GnssDropout, LinkBlackout
+
+    g = _faulty([LinkBlackout(from_s=1.0, to_s=2.0), GnssDropout(drone=2, from_s=3.0, to_s=4.0)])
+    seen = []
+    for _ in range(10):
+        o = g.step(cmd([0.0] * 3, [5.0] * 3), 0.5)
+        seen.append((o.t_s, o.reporting.tolist()))
+    rep = dict(seen)
+    assert rep[0.5] == rep[2.0] == rep[4.0] == [True, True, True]
+    assert rep[1.0] == rep[1.5] == [False, False, False]
+    assert rep[3.0] == rep[3.5] == [True, True, False]
+    assert o.active.all()  # the drones fly on
+    kinds = sorted((e.kind, e.drone) for e in g.drain_events())
+    assert kinds == [("gnss_dropout", 2), ("link_blackout", None)]
+
+
+def test_a_fault_naming_a_missing_drone_is_refused() -> None:
+    from chaoswarm.core.config import DroneLoss
+
+    with pytest.raises(ScenarioError, match=r"faults\.drone"):
+        _faulty([DroneLoss(drone=3, at_s=1.0)])
+
+
+def test_a_scenario_drone_loss_happens_on_the_grid_too() -> None:
+    from pathlib import Path
+
+    from chaoswarm.mission.loop import run_mission
+    from chaoswarm.mission.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).parents[1] / "scenarios/ci/ci_drone_loss.toml")
+    r = run_mission(sc, plant="grid", mode="lawnmower")
+    assert [(e.drone, e.t_s) for e in r.events if e.kind == "drone_loss"] == [(1, 5.0)]
+    assert [d.active_at_end for d in r.drones] == [True, False, True]
+    assert any(e.kind == "replan" for e in r.events)  # the lawnmower re-plans the lost strips

@@ -20,6 +20,13 @@ Each tick (``step(commands, dt_s)``), vectorised over drones:
 
 Altitude commands are ignored: the grid is 2-D; airborne drones are at ``altitude_m``.
 
+Faults (``[[faults]]``, as on the physics plant): a drone loss switches the drone off at the
+first step starting at or after ``at_s`` (inactive and silent, an event ``drone_loss``). The
+grid has no receiver or links, so a GNSS dropout and a link blackout are modelled by their
+effect on the swarm: no report arrives (``reporting`` False) from that drone, or from every
+drone, for steps starting in [from_s, to_s); the drones fly on (events ``gnss_dropout`` and
+``link_blackout`` at ``from_s``).
+
 Landing (``Commands.land``): a drone told to land stops where it is (speed 0, so it draws
 hover power P(0)), descends by :data:`chaoswarm.core.plant.DESCENT` (1.5 m/s, then
 0.5 m/s below 3 m) and, at the touchdown instant within the step, becomes inactive with an
@@ -42,6 +49,7 @@ from numpy.typing import NDArray
 
 from chaoswarm.algorithm.territory import Territory
 from chaoswarm.core.angles import wrap_angle
+from chaoswarm.core.config import DroneLoss, FaultConfig, GnssDropout, LinkBlackout
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
 from chaoswarm.core.fleet import Fleet
 from chaoswarm.core.plant import DESCENT, Commands, Event, Observation, PlantSpec, Truth
@@ -93,6 +101,7 @@ class GridPlant:
         *,
         start_speed_mps: NDArray[np.float64] | None = None,
         start_t_s: float = 0.0,
+        faults: Sequence[FaultConfig] = (),
     ) -> None:
         n = fleet.n
         pos = np.array(start_pos_m, dtype=np.float64)
@@ -136,6 +145,7 @@ class GridPlant:
         self._height_m = np.full(n, self.altitude_m)  #: (n,) height above ground, m
         self._landing = np.zeros(n, dtype=bool)  #: (n,) descending on a land command
         self._landed: list[Event] = []
+        self._faults = GridFaults(faults, n)
 
     @classmethod
     def from_spec(cls, spec: PlantSpec) -> GridPlant:
@@ -146,6 +156,7 @@ class GridPlant:
             spec.start_pos_m,
             spec.start_heading_rad,
             spec.altitude_m,
+            faults=spec.faults,
         )
 
     @staticmethod
@@ -186,7 +197,7 @@ class GridPlant:
             heading_rad=self._heading_rad.copy(),
             speed_mps=self._speed_mps.copy(),
             active=self._active.copy(),
-            reporting=self._active.copy(),
+            reporting=self._active & self._faults.reporting(self._t_s),
             energy_wh=self._energy_wh.copy(),
         )
 
@@ -194,6 +205,11 @@ class GridPlant:
         """Advance ``dt_s`` seconds under ``commands``; return the new observation."""
         cmd_heading, cmd_speed = self._checked_commands(commands, dt_s)
         n = self.n_drones
+        lost = self._faults.lost_by(self._t_s, self._active)
+        if lost is not None:  # switched off: no landing, no energy, no report
+            self._active = self._active & ~lost
+            self._speed_mps = np.where(lost, 0.0, self._speed_mps)
+            self._height_m = np.where(lost, 0.0, self._height_m)
         act = self._active
         all_act = np.count_nonzero(act) == n
 
@@ -384,7 +400,7 @@ class GridPlant:
         new = self._events[self._n_drained :]
         self._n_drained = len(self._events)
         landed, self._landed = self._landed, []
-        return [Event(t, "battery_empty", d) for t, d in new] + landed
+        return [Event(t, "battery_empty", d) for t, d in new] + landed + self._faults.drain()
 
     def close(self) -> None:
         """Nothing to release."""
@@ -419,3 +435,67 @@ class GridPlant:
     def battery_events(self) -> list[tuple[float, int]]:
         """Battery-empty landings as (t_s, drone index), in time order per step."""
         return list(self._events)
+
+
+class GridFaults:
+    """The scenario's faults on the grid: drone losses by time, and report gaps.
+
+    Parameters
+    ----------
+    faults
+        The scenario's ``[[faults]]``.
+    n
+        Drones.
+
+    Raises
+    ------
+    ScenarioError
+        A fault naming a drone that does not exist.
+    """
+
+    def __init__(self, faults: Sequence[FaultConfig], n: int) -> None:
+        self._loss: list[tuple[float, int]] = []  #: (at_s, drone), in time order
+        self._gaps: list[tuple[float, float, int | None]] = []  #: (from_s, to_s, drone or all)
+        self._events: list[Event] = []
+        for f in faults:
+            drone = getattr(f, "drone", None)
+            if drone is not None and drone >= n:
+                raise ScenarioError("faults.drone", drone, f"a drone index in [0, {n - 1}]")
+            if isinstance(f, DroneLoss):
+                self._loss.append((float(f.at_s), int(f.drone)))
+            elif isinstance(f, GnssDropout | LinkBlackout):
+                self._gaps.append((float(f.from_s), float(f.to_s), drone))
+                kind = "gnss_dropout" if isinstance(f, GnssDropout) else "link_blackout"
+                detail = {"to_s": float(f.to_s)}
+                self._events.append(Event(float(f.from_s), kind, drone, detail))
+        self._loss.sort()
+        self._n = n
+
+    def lost_by(self, t_s: float, active: NDArray[np.bool_]) -> NDArray[np.bool_] | None:
+        """(n,) drones switched off at a step starting at ``t_s``; None: nobody (the usual case)."""
+        if not self._loss or self._loss[0][0] > t_s + 1e-9:
+            return None
+        lost = np.zeros(self._n, dtype=bool)
+        while self._loss and self._loss[0][0] <= t_s + 1e-9:
+            _, d = self._loss.pop(0)
+            if active[d]:
+                lost[d] = True
+                self._events.append(
+                    Event(round(t_s, 9), "drone_loss", d, {})
+                )  # t_s is a running sum
+        return lost
+
+    def reporting(self, t_s: float) -> NDArray[np.bool_] | bool:
+        """Which drones' reports arrive at ``t_s`` (True for all outside every gap)."""
+        if not self._gaps:
+            return True
+        ok = np.ones(self._n, dtype=bool)
+        for lo, hi, d in self._gaps:
+            if lo <= t_s < hi:
+                ok[slice(None) if d is None else d] = False
+        return ok
+
+    def drain(self) -> list[Event]:
+        """Fault events since the last call."""
+        out, self._events = self._events, []
+        return out
