@@ -51,7 +51,10 @@ def _fly(job: tuple[int, str, int, int]) -> dict:
     }  # fmt: skip
 
 
-if __name__ == "__main__":
+def main() -> None:
+    if sys.argv[1:2] == ["--report"]:
+        print(report(json.loads((HERE / "scale.json").read_text())))
+        return
     trials = int(sys.argv[1]) if len(sys.argv) > 1 else 20
     jobs = int(sys.argv[2]) if len(sys.argv) > 2 else 1
     out = HERE / "scale.json"
@@ -66,3 +69,47 @@ if __name__ == "__main__":
             out.write_text(json.dumps(done, indent=0))
             print(f"{i + 1}/{len(todo)}", row["drones"], row["mode"], row["trial"],
                   round(row["coverage"], 4), round(row["wall_s"], 1), flush=True)  # fmt: skip
+
+
+def report(rows: list[dict]) -> str:
+    """Markdown: adaptive − fixed per fleet size (paired by trial), and the rules that fired."""
+    from scipy.stats import wilcoxon
+
+    from chaoswarm.evaluation.stats import mean_ci, vargha_delaney_a12
+
+    out = [
+        "| drones | pairs | Δ cov 10 min (pp) | Δ cov 20 min (pp) | Δ cov 30 min (pp) [95 % CI] "
+        "| Wilcoxon p (30 min) | A12 (30 min) | t90 adaptive / fixed (min, median; reached) "
+        "| rule firings per mission (adaptive) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n in SIZES:
+        a = {r["trial"]: r for r in rows if r["drones"] == n and r["mode"] == "adaptive"}
+        f = {r["trial"]: r for r in rows if r["drones"] == n and r["mode"] == "fixed"}
+        ks = sorted(set(a) & set(f))
+        if len(ks) < 2:
+            continue
+        cells = []
+        for m in (10, 20, 30):
+            d = np.array([100 * (a[k][f"cov_{m}min"] - f[k][f"cov_{m}min"]) for k in ks])
+            ci = mean_ci(d)
+            cells.append(f"{ci.mean:+.2f}" + (f" [{ci.lo:+.2f}, {ci.hi:+.2f}]" if m == 30 else ""))
+        d30 = np.array([a[k]["cov_30min"] - f[k]["cov_30min"] for k in ks])
+        p = float(wilcoxon(d30).pvalue) if np.any(d30 != 0) else 1.0
+        a12 = vargha_delaney_a12([a[k]["cov_30min"] for k in ks], [f[k]["cov_30min"] for k in ks])
+
+        def t90(side: dict, ks: list = ks) -> str:
+            v = [side[k]["t90_s"] / 60 for k in ks if side[k]["t90_s"] is not None]
+            return f"{np.median(v):.1f} ({len(v)}/{len(ks)})" if v else f"– (0/{len(ks)})"
+
+        fired = Counter()
+        for k in ks:
+            fired.update({int(r): c for r, c in a[k]["rules"].items()})
+        rules = ", ".join(f"R{r} {c / len(ks):.0f}" for r, c in sorted(fired.items()))
+        out.append(f"| {n} | {len(ks)} | {' | '.join(cells)} | {p:.3g} | {a12:.2f} | "
+                   f"{t90(a)} / {t90(f)} | {rules} |")  # fmt: skip
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    main()
