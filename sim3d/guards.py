@@ -15,7 +15,10 @@ scans the few (drone, disc) pairs a stopping-distance bound keeps (:func:`_stop_
 in plain Python floats, bit-identical to the dense numpy form, which stays as its
 fallback (two discs at once, many pairs): measured on
 ``bench/sitl_speed.py``, the scalar scan buys ~11 % of the whole mission for the obstacle
-guard (kept) and ~3 % for the geofence, which runs its one vectorised form.
+guard (kept). The geofence runs one compiled loop (:mod:`sim3d._fence_kernel`, bit-identical
+to its numpy form :func:`_geofence_dense`, which stays as the reference and as the fallback
+for a drone capped by two segments at once): the numpy form's ~40 small calls were ~7 % of
+that mission.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from typing import Any, TypeVar
 import numpy as np
 import shapely
 from numpy.typing import NDArray
+
+from ._fence_kernel import fence_kernel
 
 __all__ = [
     "GEOFENCE_MARGIN_M",
@@ -417,9 +422,44 @@ def geofence_velocity(
     """
     a = np.asarray(brake_mps2, dtype=np.float64)
     if a.shape != xy_m.shape[:1]:  # broadcast_to costs ~10 µs a call even when it is a no-op
-        a = np.broadcast_to(a, xy_m.shape[:1])
-    wx, wy, t, dist = segments._components(xy_m)
+        a = np.ascontiguousarray(np.broadcast_to(a, xy_m.shape[:1]))
     inside = segments.contains(xy_m)
+    xy = np.ascontiguousarray(xy_m, dtype=np.float64)
+    vel = np.ascontiguousarray(vel_mps, dtype=np.float64)
+    now = vel if vel_now_mps is None else np.ascontiguousarray(vel_now_mps, dtype=np.float64)
+    out = np.empty_like(vel)
+    hit = np.empty(xy.shape[0], dtype=np.bool_)
+    all_in = bool(np.count_nonzero(inside) == inside.size)
+    ax, ay, dx, dy, inv = segments._cols
+    status = fence_kernel(
+        xy, vel, now, vel_now_mps is not None, ax, ay, dx, dy, inv, inside, all_in,
+        float(margin_m), a, float(reaction_s), float(return_s),
+        -return_max_mps * return_s, out, hit,
+    )  # fmt: skip
+    if status == 0:
+        return out, hit
+    return _geofence_dense(
+        xy_m, vel_mps, segments, margin_m, a, inside, reaction_s, return_s, return_max_mps,
+        vel_now_mps,
+    )  # fmt: skip
+
+
+def _geofence_dense(
+    xy_m: NDArray[np.float64],
+    vel_mps: NDArray[np.float64],
+    segments: BoundarySegments,
+    margin_m: float,
+    a: NDArray[np.float64],
+    inside: NDArray[np.bool_],
+    reaction_s: float,
+    return_s: float,
+    return_max_mps: float,
+    vel_now_mps: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`geofence_velocity` in numpy on (n, s) arrays: the reference the compiled
+    kernel (:mod:`sim3d._fence_kernel`) equals bit for bit, and its fallback when a drone
+    takes two corrections at once. ``a``: (n,) braking budgets; ``inside``: (n,) in Ω."""
+    wx, wy, t, dist = segments._components(xy_m)
     inv = 1.0 / np.maximum(dist, 1e-9)
     ux, uy = wx * inv, wy * inv  # (n, s): inside -> toward the wall (outward)
     gap = dist - margin_m

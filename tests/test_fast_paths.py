@@ -298,3 +298,54 @@ def test_divergence_fast_path_gives_the_exact_verdict(
             s.step(np.full((1, 4), af.hover_rotor_speed_radps))
         assert (s.out_reason[0] is OutReason.DIVERGED) is diverged
         assert bool(s.alive[0]) is not diverged
+
+
+def test_compiled_geofence_equals_its_numpy_form_bit_for_bit() -> None:
+    """sim3d._fence_kernel against the numpy form on random states: inside, outside, near
+    vertices, with and without the brake-first velocity, a hole in the territory. Every
+    hit row is bit-identical, every other row is the command, and the fallback (two
+    segments at once) is exercised."""
+    from shapely.geometry import Polygon
+
+    from sim3d import guards as sg
+
+    rng = np.random.default_rng(7)
+    holed = Polygon(
+        [(0, 0), (200, 0), (260, 150), (100, 220), (-30, 120)],
+        holes=[[(60, 60), (120, 60), (90, 110)]],
+    )
+    polys = [Polygon([(0, 0), (530, 0), (530, 400), (0, 400)]), holed]
+    hit_rows = 0
+    fallbacks = 0
+    for poly in polys:
+        seg = sg.BoundarySegments.from_polygon(poly)
+        minx, miny, maxx, maxy = poly.bounds
+        for trial in range(1500):
+            n = int(rng.integers(1, 6))
+            if trial % 3 == 0:  # around the vertices
+                xy = seg.start_m[rng.integers(0, len(seg.start_m), n)] + rng.normal(0, 5, (n, 2))
+            else:
+                xy = np.column_stack(
+                    [rng.uniform(minx - 20, maxx + 20, n), rng.uniform(miny - 20, maxy + 20, n)]
+                )
+            v, now = rng.normal(0, 8, (n, 2)), rng.normal(0, 8, (n, 2))
+            a, margin = rng.uniform(1, 4, n), float(rng.uniform(1, 8))
+            now_or_none = now if trial % 2 else None
+            inside = seg.contains(xy)
+            got, hit = sg.geofence_velocity(xy, v, seg, margin, a, vel_now_mps=now_or_none)
+            ref, ref_hit = sg._geofence_dense(
+                xy, v, seg, margin, a, inside, 0.6, 2.0, 2.0, now_or_none
+            )
+            assert np.array_equal(hit, ref_hit)
+            assert np.array_equal(got[hit].view(np.int64), ref[hit].view(np.int64))
+            assert np.array_equal(got[~hit], v[~hit])
+            hit_rows += int(hit.sum())
+            out = np.empty_like(v)
+            h = np.empty(n, dtype=bool)
+            ax, ay, dx, dy, inv = seg._cols
+            fallbacks += sg.fence_kernel(
+                xy, v, v if now_or_none is None else now, now_or_none is not None,
+                ax, ay, dx, dy, inv, inside, bool(inside.all()), margin, a, 0.6, 2.0, -4.0,
+                out, h,
+            )  # fmt: skip
+    assert hit_rows > 1000 and fallbacks > 10  # both paths were compared

@@ -1,0 +1,139 @@
+"""The geofence's cap compiled per drone (numba): :func:`sim3d.guards.geofence_velocity`.
+
+Why compiled: at a few drones and a handful of boundary segments the numpy form is about
+forty calls of ~1–3 µs each on (n, s) arrays of a dozen values (~100 µs an autopilot
+step, ~7 % of ``bench/sitl_speed.py``'s mission); this loop does the same arithmetic in a
+few microseconds.
+
+Bit-identical to the numpy form (:func:`sim3d.guards._geofence_dense`, the reference and
+the fallback): every value is computed by the same IEEE operations in the same order
+(numba emits no fused multiply-adds without ``fastmath``; ``hypot`` and ``sqrt`` are the
+C library's, as numpy's). ``np.maximum``/``np.minimum`` propagate NaN, written here as
+comparisons that do the same. The one thing not reproduced is numpy's ``einsum`` sum of the
+corrections of several segments (its order depends on the SIMD lanes): a drone capped by
+two or more segments, or a NaN excess, makes the kernel return 1 and the caller runs the
+numpy form (``tests/test_fast_paths.py`` compares both on random states, bit for bit).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["fence_kernel"]
+
+
+@njit(cache=True, inline="always")
+def _nan_max(a: float, b: float) -> float:  # pragma: no cover - compiled
+    """np.maximum: NaN if either is NaN."""
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
+@njit(cache=True, inline="always")
+def _nan_min(a: float, b: float) -> float:  # pragma: no cover - compiled
+    """np.minimum: NaN if either is NaN."""
+    if a != a or b != b:
+        return math.nan
+    return a if a <= b else b
+
+
+@njit(cache=True)
+def fence_kernel(
+    xy: np.ndarray,
+    vel: np.ndarray,
+    vel_now: np.ndarray,
+    use_now: bool,
+    ax: np.ndarray,
+    ay: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    inv_len2: np.ndarray,
+    inside: np.ndarray,
+    all_inside: bool,
+    margin_m: float,
+    brake: np.ndarray,
+    reaction_s: float,
+    return_s: float,
+    pull_floor: float,
+    out: np.ndarray,
+    hit: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`sim3d.guards.geofence_velocity` into ``out`` (n, 2) and ``hit`` (n,).
+
+    ``pull_floor`` = −return_max_mps · return_s. Returns 0, or 1 when a drone takes two
+    or more corrections (or a NaN): the caller then runs the numpy form.
+    """
+    n = xy.shape[0]
+    s = ax.shape[0]
+    t_r = reaction_s * reaction_s
+    wxs = np.empty(s)
+    wys = np.empty(s)
+    ts = np.empty(s)
+    ds = np.empty(s)
+    for i in range(n):
+        x, y = xy[i, 0], xy[i, 1]
+        for j in range(s):  # BoundarySegments._components
+            rx = x - ax[j]
+            ry = y - ay[j]
+            t = rx * dx[j]
+            t += ry * dy[j]
+            t *= inv_len2[j]
+            t = _nan_min(_nan_max(t, 0.0), 1.0)
+            wx = t * dx[j]
+            wx -= rx
+            wy = t * dy[j]
+            wy -= ry
+            wxs[j], wys[j], ts[j], ds[j] = wx, wy, t, math.hypot(wx, wy)
+        near = -1
+        if not all_inside and not inside[i]:  # np.argmin: the first minimum (NaN wins)
+            near = 0
+            for j in range(1, s):
+                if ds[near] == ds[near] and (ds[j] < ds[near] or ds[j] != ds[j]):
+                    near = j
+        a = brake[i]
+        vx, vy = vel[i, 0], vel[i, 1]
+        n_corr = 0
+        cx = 0.0
+        cy = 0.0
+        for j in range(s):
+            d = ds[j]
+            inv = 1.0 / _nan_max(d, 1e-9)
+            ux = wxs[j] * inv
+            uy = wys[j] * inv
+            gap = d - margin_m
+            if near >= 0:  # outside Ω: pulled back across the nearest segment only
+                ux, uy = -ux, -uy
+                gap = -d - margin_m if j == near else math.inf
+            if ts[j] <= 0.0 and inside[i]:
+                gap = math.inf  # vertex held by the previous segment
+            g = _nan_max(gap, 0.0)
+            v_allow = a * (math.sqrt(t_r + 2.0 * g / a) - reaction_s)
+            pull = _nan_min(_nan_max(gap, pull_floor), 0.0)
+            pull /= return_s
+            v_allow += pull
+            if use_now:  # brake first (cap_approach)
+                u = ux * vel_now[i, 0]
+                u += uy * vel_now[i, 1]
+                if u > v_allow:
+                    v_allow = 2.0 * v_allow - u
+            excess = ux * vx
+            excess += uy * vy
+            excess -= v_allow
+            excess = _nan_max(excess, 0.0)
+            if excess != excess:
+                return 1
+            if excess > 0.0:
+                n_corr += 1
+                if n_corr > 1:
+                    return 1
+                # + 0.0: the dense sum starts from +0.0, so a -0.0 product comes out +0.0
+                cx = excess * ux + 0.0
+                cy = excess * uy + 0.0
+        hit[i] = n_corr > 0
+        out[i, 0] = vx - cx
+        out[i, 1] = vy - cy
+    return 0
