@@ -18,6 +18,7 @@ the mission tick, so between two ticks a pair closing at v can come up to v·tic
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
@@ -87,6 +88,12 @@ class TickLog:
         )
 
 
+@functools.lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The (i, j), i < j, index pairs of n drones (``np.triu_indices(n, 1)``, built once)."""
+    return np.triu_indices(n, 1)
+
+
 def min_pair_distance(pos_m: NDArray[np.float64], flying: NDArray[np.bool_]) -> float:
     """Smallest distance between two flying drones, m (inf if fewer than two fly).
 
@@ -101,8 +108,11 @@ def min_pair_distance(pos_m: NDArray[np.float64], flying: NDArray[np.bool_]) -> 
     if pts.shape[0] < 2:
         return math.inf
     if pts.shape[0] <= 64:  # small fleets: all pairs at once
-        d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
-        return float(d[np.triu_indices(pts.shape[0], 1)].min())
+        ii, jj = _pairs(pts.shape[0])
+        d = pts[ii] - pts[jj]
+        d *= d
+        # √ is monotone and correctly rounded: √(min d²) is the smallest of the √(d²)
+        return math.sqrt(float(np.add.reduce(d, axis=1).min()))
     dist, _ = cKDTree(pts).query(pts, k=2)  # nearest other drone of each, O(n log n)
     return float(dist[:, 1].min())
 
