@@ -40,10 +40,67 @@ class Backend(StrEnum):
     FILTERPY = "filterpy"  #: one filterpy KalmanFilter per drone (reference, n <= ~100)
 
 
-class _CrabAngle:
-    """The crab angle both estimators' wind estimate calls for."""
+class _WindFilter:
+    """What both estimators share: the checks of their parameters and inputs, the
+    filterpy reference bank, and the crab angle their wind estimate calls for."""
 
+    n: int
     estimate_mps: NDArray[np.float64]  #: (n, 2) wind estimate (east, north), m/s
+    _filters: list[KalmanFilter]
+
+    @staticmethod
+    def _check_params(name: str, n: int, **values: float) -> None:
+        """Every value finite and > 0 and n >= 1, else a ValueError naming it."""
+        for key, val in values.items():
+            if not (math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} {key} = {val!r}: expected a number > 0")
+        if n < 1:
+            raise ValueError(f"{name} n = {n!r}: expected >= 1")
+
+    @staticmethod
+    def _bank(
+        x0: NDArray[np.float64],
+        q: NDArray[np.float64],
+        r: NDArray[np.float64],
+        p0: NDArray[np.float64],
+    ) -> list[KalmanFilter]:
+        """One filterpy KalmanFilter per drone (the reference backend): state ``x0`` (n, d),
+        F = I, Q = ``q`` (d, d), R = ``r`` (2, 2), P = ``p0`` (n, d, d)."""
+        bank = []
+        for xi, pi in zip(x0, p0, strict=True):
+            kf = KalmanFilter(dim_x=xi.size, dim_z=2)
+            kf.x = xi.reshape(-1, 1).copy()
+            kf.F = np.eye(xi.size)
+            kf.H = np.eye(2, xi.size)
+            kf.Q = q.copy()
+            kf.R = r.copy()
+            kf.P = pi.copy()
+            bank.append(kf)
+        return bank
+
+    def _inputs(
+        self,
+        v_ground_mps: NDArray[np.float64],
+        v_air_mps: NDArray[np.float64],
+        valid: NDArray[np.bool_] | None,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+        """(n,) valid (all True for None), (n, 2) ground and air velocities; checked."""
+        ok = np.ones(self.n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+        z = np.asarray(v_ground_mps, dtype=np.float64)[:, :2]
+        u = np.asarray(v_air_mps, dtype=np.float64)[:, :2]
+        if z.shape != (self.n, 2) or u.shape != (self.n, 2) or ok.shape != (self.n,):
+            raise ValueError(f"expected (n, 2) velocities and (n,) valid with n = {self.n}")
+        return ok, z, u
+
+    def _reference_update(
+        self, z: NDArray[np.float64], ok: NDArray[np.bool_], h: NDArray[np.float64] | None
+    ) -> None:
+        """The filterpy bank's predict + (where ``ok``) update on ``z`` (n, 2), with the
+        per-drone ``h`` (n, 2, d) or each filter's own H."""
+        for i, (kf, oki) in enumerate(zip(self._filters, ok, strict=True)):
+            kf.predict()
+            if oki:
+                kf.update(z[i].reshape(2, 1), H=None if h is None else h[i])
 
     def crab_angle_rad(
         self, track_rad: NDArray[np.float64], ground_speed_mps: NDArray[np.float64]
@@ -53,7 +110,7 @@ class _CrabAngle:
         return wrap_angle(heading - np.asarray(track_rad, dtype=np.float64))
 
 
-class WindEstimator(_CrabAngle):
+class WindEstimator(_WindFilter):
     """Kalman filter for the wind at each of n drones.
 
     Parameters
@@ -81,11 +138,7 @@ class WindEstimator(_CrabAngle):
         p0: float = 25.0,
         backend: Backend = Backend.VECTORISED,
     ) -> None:
-        for key, val in (("dt_s", dt_s), ("q", q), ("r", r), ("p0", p0)):
-            if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"WindEstimator {key} = {val!r}: expected a number > 0")
-        if n < 1:
-            raise ValueError(f"WindEstimator n = {n!r}: expected >= 1")
+        self._check_params("WindEstimator", n, dt_s=dt_s, q=q, r=r, p0=p0)
         self.n, self.dt_s, self.q, self.r, self.p0 = n, dt_s, q, r, p0
         self.backend = Backend(backend)
         self._q_mat = q * dt_s * np.eye(2)
@@ -96,17 +149,10 @@ class WindEstimator(_CrabAngle):
         # vectorised kernel carries one variance per drone, P = p I, exactly.
         self._var = np.full(n, float(p0))
         self._q_var = q * dt_s
-        self._filters: list[KalmanFilter] = []
+        self._filters = []
         if self.backend is Backend.FILTERPY:
-            for _ in range(n):
-                kf = KalmanFilter(dim_x=2, dim_z=2)
-                kf.x = np.zeros((2, 1))
-                kf.F = np.eye(2)
-                kf.H = np.eye(2)
-                kf.Q = self._q_mat.copy()
-                kf.R = self._r_mat.copy()
-                kf.P = p0 * np.eye(2)
-                self._filters.append(kf)
+            p0_mat = np.broadcast_to(p0 * np.eye(2), (n, 2, 2))
+            self._filters = self._bank(self._x, self._q_mat, self._r_mat, p0_mat)
 
     # ------------------------------------------------------------------ estimates
     @property
@@ -144,18 +190,10 @@ class WindEstimator(_CrabAngle):
         valid
             (n,) bool; drones with False (no fresh fix, not airborne) only predict.
         """
-        ok = np.ones(self.n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-        z = (
-            np.asarray(v_ground_mps, dtype=np.float64)[:, :2]
-            - np.asarray(v_air_mps, dtype=np.float64)[:, :2]
-        )
-        if z.shape != (self.n, 2) or ok.shape != (self.n,):
-            raise ValueError(f"expected (n, 2) velocities and (n,) valid with n = {self.n}")
-        if self._filters:
-            for kf, zi, oki in zip(self._filters, z, ok, strict=True):  # reference path
-                kf.predict()
-                if oki:
-                    kf.update(zi.reshape(2, 1))
+        ok, v_ground, v_air = self._inputs(v_ground_mps, v_air_mps, valid)
+        z = v_ground - v_air
+        if self._filters:  # the reference path
+            self._reference_update(z, ok, None)
             return
 
         # The equations with P = p I (scalar p per drone, see __init__):
@@ -220,7 +258,7 @@ def air_velocity_from_thrust(
     return v_air, d_norm >= min_drag_n
 
 
-class ScaledWindEstimator(_CrabAngle):
+class ScaledWindEstimator(_WindFilter):
     """Kalman filter for the wind *and* an air-speed scale at each of n drones.
 
     The drag law the autopilot inverts has the nominal drag per mass β₀ = c₀ / m₀; the
@@ -269,14 +307,10 @@ class ScaledWindEstimator(_CrabAngle):
         p0_scale: float = 0.04,
         backend: Backend = Backend.VECTORISED,
     ) -> None:
-        for key, val in (
-            ("dt_s", dt_s), ("q", q), ("r", r), ("p0", p0),
-            ("q_scale", q_scale), ("p0_scale", p0_scale),
-        ):  # fmt: skip
-            if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"ScaledWindEstimator {key} = {val!r}: expected a number > 0")
-        if n < 1:
-            raise ValueError(f"ScaledWindEstimator n = {n!r}: expected >= 1")
+        self._check_params(
+            "ScaledWindEstimator", n, dt_s=dt_s, q=q, r=r, p0=p0, q_scale=q_scale,
+            p0_scale=p0_scale,
+        )  # fmt: skip
         self.n, self.dt_s, self.r = n, dt_s, r
         self.backend = Backend(backend)
         self._q = dt_s * np.diag([q, q, q_scale])
@@ -284,16 +318,9 @@ class ScaledWindEstimator(_CrabAngle):
         self._x = np.zeros((n, 3))
         self._x[:, 2] = 1.0
         self._p = np.broadcast_to(np.diag([p0, p0, p0_scale]), (n, 3, 3)).copy()
-        self._filters: list[KalmanFilter] = []
+        self._filters = []
         if self.backend is Backend.FILTERPY:
-            for i in range(n):
-                kf = KalmanFilter(dim_x=3, dim_z=2)
-                kf.x = self._x[i].reshape(3, 1).copy()
-                kf.F = np.eye(3)
-                kf.Q = self._q.copy()
-                kf.R = self._r.copy()
-                kf.P = self._p[i].copy()
-                self._filters.append(kf)
+            self._filters = self._bank(self._x, self._q, self._r, self._p)
 
     @property
     def state(self) -> NDArray[np.float64]:
@@ -336,19 +363,12 @@ class ScaledWindEstimator(_CrabAngle):
         valid
             (n,) bool; drones with False only predict.
         """
-        ok = np.ones(self.n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-        z = np.asarray(v_ground_mps, dtype=np.float64)[:, :2]
-        u = np.asarray(v_air_mps, dtype=np.float64)[:, :2]
-        if z.shape != (self.n, 2) or u.shape != (self.n, 2) or ok.shape != (self.n,):
-            raise ValueError(f"expected (n, 2) velocities and (n,) valid with n = {self.n}")
+        ok, z, u = self._inputs(v_ground_mps, v_air_mps, valid)
         h = np.zeros((self.n, 2, 3))
         h[:, 0, 0] = h[:, 1, 1] = 1.0
         h[:, :, 2] = u
-        if self._filters:
-            for kf, zi, hi, oki in zip(self._filters, z, h, ok, strict=True):
-                kf.predict()
-                if oki:
-                    kf.update(zi.reshape(2, 1), H=hi)
+        if self._filters:  # the reference path
+            self._reference_update(z, ok, h)
             return
         p = self._p + self._q  # predict: x⁻ = x, P⁻ = P + Q
         if not ok.any():
