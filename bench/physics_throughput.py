@@ -47,9 +47,18 @@ import numpy as np
 import pybullet as p
 
 from autopilot.cascade import Cascade, CascadeCommand, EstimatedState
-from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
-from chaoswarm.core.airframes import load_airframe
+from autopilot.wind_estimator import ScaledWindEstimator, air_velocity_from_specific_force
+from chaoswarm.core.airframes import G_MPS2, load_airframe
 from chaoswarm.core.rng import Stream, rng_for
+from sim3d.autopilots import (
+    WIND_MAX_ACCEL_MPS2,
+    WIND_MIN_AIRSPEED_MPS,
+    WIND_P0_SCALE,
+    WIND_Q,
+    WIND_Q_SCALE,
+    WIND_R,
+    WIND_WEIGHT_TAU_S,
+)
 from sim3d.flight_test import designed_gains
 from sim3d.gnss import GnssReceiver
 from sim3d.gnss import preset as gnss_preset
@@ -118,8 +127,14 @@ def full_stack(
         wind = ConstantWind(5.0, math.radians(270.0))
     gnss = GnssReceiver(gnss_preset("consumer"), n, rng_for(seed, Stream.GNSS))
     baro_rng = rng_for(seed, Stream.GNSS, 1)  # as the plant's onboard altitude
-    estimator = WindEstimator(n, dt_ap, q=0.05, r=1.0)
-    min_drag = af.drag_coeff_xy_n_per_mps2 * 1.0
+    # The plant's estimator (sim3d.autopilots.Autopilots): the scaled filter, updated once
+    # per fix, fed the air velocity of the specific-force balance with the nominal drag.
+    fix_period_s = 1.0 / (gnss.params.rate_hz or AUTOPILOT_HZ)
+    estimator = ScaledWindEstimator(
+        n, fix_period_s, q=WIND_Q, r=WIND_R, q_scale=WIND_Q_SCALE, p0_scale=WIND_P0_SCALE
+    )
+    drag_per_mass = af.drag_coeff_xy_n_per_mps2 / af.mass_kg
+    weight_alpha = 1.0 - math.exp(-dt_ap / WIND_WEIGHT_TAU_S)
     n_steps = round(seconds * AUTOPILOT_HZ) * ap_every
     n_ticks = n_steps // ap_every
     stamps: list[tuple[float, ...]] = []  # perf_counter at each boundary, per tick
@@ -135,6 +150,7 @@ def full_stack(
         pos, vel, _q, om = swarm.state()
         cstate = cascade.initial_state(EstimatedState(pos, vel, swarm.rotation(), om))
         thrust_world = np.tile([0.0, 0.0, vehicle.weight_n], (n, 1))
+        weight_thrust = thrust_world[:, 2].copy()
         prev_vel = vel.copy()
         err_pos, err_vel = np.zeros((n, 3)), np.zeros((n, 3))
         fix_hz = gnss.params.rate_hz or AUTOPILOT_HZ
@@ -170,13 +186,16 @@ def full_stack(
                 nav_pos[:, 2] = pos[:, 2] + 0.05 * baro_rng.standard_normal(n)
                 nav_vel = vel + err_vel
             if fresh or nav == "raw":  # z = v_ground - v_air on each new fix (raw: every tick)
-                v_air, ok = air_velocity_from_thrust(
+                accel = (vel - prev_vel) / dt_ap
+                v_air, ok = air_velocity_from_specific_force(
                     thrust_world,
-                    (vel - prev_vel) / dt_ap,
-                    af.mass_kg,
-                    af.drag_coeff_xy_n_per_mps2,
-                    min_drag_n=min_drag,
+                    accel,
+                    drag_per_mass,
+                    G_MPS2,
+                    min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
+                    weight_thrust_n=weight_thrust,
                 )
+                ok &= np.hypot(accel[:, 0], accel[:, 1]) < WIND_MAX_ACCEL_MPS2  # steady only
                 estimator.update(nav_vel[:, :2], v_air, ok if nav == "raw" else ok & new)
             prev_vel = vel
             t3 = pc()
@@ -188,6 +207,7 @@ def full_stack(
                 dt_ap,
             )
             thrust_world = out.thrust_world_n
+            weight_thrust += weight_alpha * (thrust_world[:, 2] - weight_thrust)
             t4 = pc()
             wind_now = wind.velocity(t, pos)
             t5 = pc()

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["fence_kernel"]
+__all__ = ["distance_kernel", "fence_kernel"]
 
 
 @njit(cache=True, inline="always")
@@ -39,6 +39,25 @@ def _nan_min(a: float, b: float) -> float:  # pragma: no cover - compiled
     if a != a or b != b:
         return math.nan
     return a if a <= b else b
+
+
+@njit(cache=True, inline="always")
+def _to_segment(
+    x: float, y: float, ax: float, ay: float, dx: float, dy: float, inv_len2: float
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """``BoundarySegments._components`` for one (position, segment): the vector (wx, wy)
+    from the position to the segment's nearest point and that point's parameter t."""
+    rx = x - ax
+    ry = y - ay
+    t = rx * dx
+    t += ry * dy
+    t *= inv_len2
+    t = _nan_min(_nan_max(t, 0.0), 1.0)
+    wx = t * dx
+    wx -= rx
+    wy = t * dy
+    wy -= ry
+    return wx, wy, t
 
 
 @njit(cache=True)
@@ -76,17 +95,8 @@ def fence_kernel(
     ds = np.empty(s)
     for i in range(n):
         x, y = xy[i, 0], xy[i, 1]
-        for j in range(s):  # BoundarySegments._components
-            rx = x - ax[j]
-            ry = y - ay[j]
-            t = rx * dx[j]
-            t += ry * dy[j]
-            t *= inv_len2[j]
-            t = _nan_min(_nan_max(t, 0.0), 1.0)
-            wx = t * dx[j]
-            wx -= rx
-            wy = t * dy[j]
-            wy -= ry
+        for j in range(s):
+            wx, wy, t = _to_segment(x, y, ax[j], ay[j], dx[j], dy[j], inv_len2[j])
             wxs[j], wys[j], ts[j], ds[j] = wx, wy, t, math.hypot(wx, wy)
         near = -1
         if not all_inside and not inside[i]:  # np.argmin: the first minimum (NaN wins)
@@ -137,3 +147,25 @@ def fence_kernel(
         out[i, 0] = vx - cx
         out[i, 1] = vy - cy
     return 0
+
+
+@njit(cache=True)
+def distance_kernel(
+    xy: np.ndarray,
+    ax: np.ndarray,
+    ay: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    inv_len2: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:meth:`sim3d.guards.BoundarySegments.distance_m` into ``out`` (n,): the smallest
+    distance to a segment, by the operations of ``_components`` (NaN propagates as in
+    ``np.min``)."""
+    for i in range(xy.shape[0]):
+        x, y = xy[i, 0], xy[i, 1]
+        best = math.inf
+        for j in range(ax.shape[0]):
+            wx, wy, _t = _to_segment(x, y, ax[j], ay[j], dx[j], dy[j], inv_len2[j])
+            best = _nan_min(best, math.hypot(wx, wy))
+        out[i] = best

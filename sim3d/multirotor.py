@@ -251,6 +251,30 @@ def induced_velocity_ratio(a: float, c: float) -> float:  # pragma: no cover - c
     return axial * _glauert_ratio(a, 0.0)
 
 
+@njit(cache=True, inline="always")
+def _air_body(
+    x: NDArray[np.float64], wind: NDArray[np.float64], rot9: NDArray[np.float64], i: int
+) -> tuple[float, float, float, float, float, float]:  # pragma: no cover - compiled
+    """Drone i's air velocity v − w in the world frame (a0, a1, a2) and in the body frame
+    u = Rᵀ (v − w) (state row ``x[i]``, ``wind[i]``, ``rot9[i]``)."""
+    a0 = x[i, 7] - wind[i, 0]
+    a1 = x[i, 8] - wind[i, 1]
+    a2 = x[i, 9] - wind[i, 2]
+    u0, u1, u2 = _rt_times(rot9, i, a0, a1, a2)
+    return a0, a1, a2, u0, u1, u2
+
+
+@njit(cache=True, inline="always")
+def _rt_times(
+    rot9: NDArray[np.float64], i: int, v0: float, v1: float, v2: float
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Rᵀ v for drone i's row-major R ``rot9[i]``, each component summed over j = 0, 1, 2."""
+    b0 = v0 * rot9[i, 0] + v1 * rot9[i, 3] + v2 * rot9[i, 6]
+    b1 = v0 * rot9[i, 1] + v1 * rot9[i, 4] + v2 * rot9[i, 7]
+    b2 = v0 * rot9[i, 2] + v1 * rot9[i, 5] + v2 * rot9[i, 8]
+    return b0, b1, b2
+
+
 @njit(cache=True)
 def _inflow_kernel(
     x: NDArray[np.float64],
@@ -280,12 +304,7 @@ def _inflow_kernel(
     """
     n, k = w.shape
     for i in range(n):
-        a0 = x[i, 7] - wind[i, 0]
-        a1 = x[i, 8] - wind[i, 1]
-        a2 = x[i, 9] - wind[i, 2]
-        u0 = a0 * rot9[i, 0] + a1 * rot9[i, 3] + a2 * rot9[i, 6]
-        u1 = a0 * rot9[i, 1] + a1 * rot9[i, 4] + a2 * rot9[i, 7]
-        uz = a0 * rot9[i, 2] + a1 * rot9[i, 5] + a2 * rot9[i, 8]
+        _a0, _a1, _a2, u0, u1, uz = _air_body(x, wind, rot9, i)
         uxy2 = u0 * u0 + u1 * u1
         uxy = math.sqrt(uxy2)
         wsum = 0.0
@@ -340,10 +359,8 @@ def _rotation_kernel(
         rot9[i, 0], rot9[i, 1], rot9[i, 2] = r00, r01, r02
         rot9[i, 3], rot9[i, 4], rot9[i, 5] = r10, r11, r12
         rot9[i, 6], rot9[i, 7], rot9[i, 8] = r20, r21, r22
-        o0, o1, o2 = x[i, 10], x[i, 11], x[i, 12]
-        omega_body[i, 0] = r00 * o0 + r10 * o1 + r20 * o2
-        omega_body[i, 1] = r01 * o0 + r11 * o1 + r21 * o2
-        omega_body[i, 2] = r02 * o0 + r12 * o1 + r22 * o2
+        b0, b1, b2 = _rt_times(rot9, i, x[i, 10], x[i, 11], x[i, 12])
+        omega_body[i, 0], omega_body[i, 1], omega_body[i, 2] = b0, b1, b2
 
 
 @njit(cache=True)
@@ -384,16 +401,12 @@ def _aero_kernel(
                 return 1
     finite = True
     for i in range(n):
-        a0 = x[i, 7] - wind[i, 0]
-        a1 = x[i, 8] - wind[i, 1]
-        a2 = x[i, 9] - wind[i, 2]
+        a0, a1, a2, _u0, _u1, _u2 = _air_body(x, wind, rot9, i)
         h = math.hypot(a0, a1)
         f0 = h * neg_drag_c[i, 0] * a0
         f1 = h * neg_drag_c[i, 1] * a1
         f2 = abs(a2) * neg_drag_c[i, 2] * a2
-        b0 = f0 * rot9[i, 0] + f1 * rot9[i, 3] + f2 * rot9[i, 6]
-        b1 = f0 * rot9[i, 1] + f1 * rot9[i, 4] + f2 * rot9[i, 7]
-        b2 = f0 * rot9[i, 2] + f1 * rot9[i, 5] + f2 * rot9[i, 8]
+        b0, b1, b2 = _rt_times(rot9, i, f0, f1, f2)
         aero6[i, 0], aero6[i, 1], aero6[i, 2] = b0, b1, b2
         if not (math.isfinite(b0) and math.isfinite(b1) and math.isfinite(b2)):
             finite = False

@@ -8,11 +8,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from autopilot.vehicle import VehicleParams, VehicleParamsError
 from chaoswarm.core.airframes import G_MPS2, Airframe
 from chaoswarm.core.errors import ScenarioError
 
 __all__ = ["vehicle_params"]
+
+#: the VehicleParams fields an Airframe carries under the same name (all but gravity)
+_COPIED = tuple(f.name for f in dataclasses.fields(VehicleParams) if f.name != "gravity_mps2")
 
 
 def vehicle_params(af: Airframe) -> VehicleParams:
@@ -29,22 +34,7 @@ def vehicle_params(af: Airframe) -> VehicleParams:
         ``vehicle.<field>`` and the file is the airframe's URDF.
     """
     try:
-        return VehicleParams(
-            mass_kg=af.mass_kg,
-            inertia_kgm2=af.inertia_kgm2,
-            rotor_pos_m=af.rotor_pos_m,
-            rotor_spin=af.rotor_spin,
-            kf_n_per_radps2=af.kf_n_per_radps2,
-            km_nm_per_radps2=af.km_nm_per_radps2,
-            motor_tau_s=af.motor_tau_s,
-            max_rotor_speed_radps=af.max_rotor_speed_radps,
-            min_rotor_speed_radps=af.min_rotor_speed_radps,
-            max_tilt_rad=af.max_tilt_rad,
-            max_speed_mps=af.max_speed_mps,
-            drag_coeff_xy_n_per_mps2=af.drag_coeff_xy_n_per_mps2,
-            drag_coeff_z_n_per_mps2=af.drag_coeff_z_n_per_mps2,
-            gravity_mps2=G_MPS2,
-        )
+        return VehicleParams(**{k: getattr(af, k) for k in _COPIED}, gravity_mps2=G_MPS2)
     except VehicleParamsError as exc:
         raise ScenarioError(
             f"vehicle.{exc.key}", exc.value, exc.allowed, file=str(af.urdf_path)

@@ -301,7 +301,7 @@ def test_divergence_fast_path_gives_the_exact_verdict(
 
 
 def test_compiled_geofence_equals_its_numpy_form_bit_for_bit() -> None:
-    """sim3d._fence_kernel against the numpy form on random states: inside, outside, near
+    """sim3d._fence_kernel (the cap and the distance) against the numpy form on random states: inside, outside, near
     vertices, with and without the brake-first velocity, a hole in the territory. Every
     hit row is bit-identical, every other row is the command, and the fallback (two
     segments at once) is exercised."""
@@ -332,6 +332,8 @@ def test_compiled_geofence_equals_its_numpy_form_bit_for_bit() -> None:
             a, margin = rng.uniform(1, 4, n), float(rng.uniform(1, 8))
             now_or_none = now if trial % 2 else None
             inside = seg.contains(xy)
+            dist = seg._components(xy)[3].min(axis=1)
+            assert np.array_equal(seg.distance_m(xy).view(np.int64), dist.view(np.int64))
             got, hit = sg.geofence_velocity(xy, v, seg, margin, a, vel_now_mps=now_or_none)
             ref, ref_hit = sg._geofence_dense(
                 xy, v, seg, margin, a, inside, 0.6, 2.0, 2.0, now_or_none
