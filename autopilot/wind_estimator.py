@@ -78,19 +78,37 @@ class _WindFilter:
             bank.append(kf)
         return bank
 
-    def _inputs(
+    def update(
         self,
         v_ground_mps: NDArray[np.float64],
         v_air_mps: NDArray[np.float64],
-        valid: NDArray[np.bool_] | None,
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
-        """(n,) valid (all True for None), (n, 2) ground and air velocities; checked."""
+        valid: NDArray[np.bool_] | None = None,
+    ) -> None:
+        """One predict + (where valid) update step.
+
+        Parameters
+        ----------
+        v_ground_mps
+            (n, 2) measured ground velocity (east, north), m/s.
+        v_air_mps
+            (n, 2) air-relative velocity, m/s: for :class:`WindEstimator` the air velocity
+            (see the module docstring), for :class:`ScaledWindEstimator` the one inverted
+            with the *nominal* drag per mass (u).
+        valid
+            (n,) bool; drones with False (no fresh fix, not airborne) only predict.
+        """
         ok = np.ones(self.n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
         z = np.asarray(v_ground_mps, dtype=np.float64)[:, :2]
         u = np.asarray(v_air_mps, dtype=np.float64)[:, :2]
         if z.shape != (self.n, 2) or u.shape != (self.n, 2) or ok.shape != (self.n,):
             raise ValueError(f"expected (n, 2) velocities and (n,) valid with n = {self.n}")
-        return ok, z, u
+        self._step(z, u, ok)
+
+    def _step(
+        self, v_ground: NDArray[np.float64], v_air: NDArray[np.float64], ok: NDArray[np.bool_]
+    ) -> None:
+        """The filter's predict + update on checked (n, 2) inputs and (n,) ``ok``."""
+        raise NotImplementedError
 
     def _reference_update(
         self, z: NDArray[np.float64], ok: NDArray[np.bool_], h: NDArray[np.float64] | None
@@ -173,24 +191,9 @@ class WindEstimator(_WindFilter):
         return p
 
     # ------------------------------------------------------------------ filter
-    def update(
-        self,
-        v_ground_mps: NDArray[np.float64],
-        v_air_mps: NDArray[np.float64],
-        valid: NDArray[np.bool_] | None = None,
+    def _step(
+        self, v_ground: NDArray[np.float64], v_air: NDArray[np.float64], ok: NDArray[np.bool_]
     ) -> None:
-        """One predict + (where valid) update step.
-
-        Parameters
-        ----------
-        v_ground_mps
-            (n, 2) measured ground velocity (east, north), m/s.
-        v_air_mps
-            (n, 2) air-relative velocity, m/s (see the module docstring).
-        valid
-            (n,) bool; drones with False (no fresh fix, not airborne) only predict.
-        """
-        ok, v_ground, v_air = self._inputs(v_ground_mps, v_air_mps, valid)
         z = v_ground - v_air
         if self._filters:  # the reference path
             self._reference_update(z, ok, None)
@@ -346,24 +349,7 @@ class ScaledWindEstimator(_WindFilter):
             return np.array([kf.P for kf in self._filters])
         return self._p.copy()
 
-    def update(
-        self,
-        v_ground_mps: NDArray[np.float64],
-        v_air_mps: NDArray[np.float64],
-        valid: NDArray[np.bool_] | None = None,
-    ) -> None:
-        """One predict + (where valid) update step.
-
-        Parameters
-        ----------
-        v_ground_mps
-            (n, 2) measured ground velocity (east, north), m/s.
-        v_air_mps
-            (n, 2) air velocity inverted with the *nominal* drag per mass (u), m/s.
-        valid
-            (n,) bool; drones with False only predict.
-        """
-        ok, z, u = self._inputs(v_ground_mps, v_air_mps, valid)
+    def _step(self, z: NDArray[np.float64], u: NDArray[np.float64], ok: NDArray[np.bool_]) -> None:
         h = np.zeros((self.n, 2, 3))
         h[:, 0, 0] = h[:, 1, 1] = 1.0
         h[:, :, 2] = u

@@ -510,7 +510,10 @@ class _Guard:
     """What the three onboard guards share: the per-drone count :attr:`hits` of the steps
     a guard changed the command, and the (track, speed) of a capped command."""
 
-    hits: NDArray[np.int64]  #: (n,) autopilot steps the guard changed the command
+    def __init__(self, n: int, enabled: bool) -> None:
+        self.enabled = bool(enabled)  #: off: the guard never changes a command
+        self.hits = np.zeros(n, dtype=np.int64)  #: (n,) autopilot steps it changed a command
+        self.armed = False  #: some drone may reach the hazard this tick
 
     def _counted(
         self,
@@ -572,7 +575,7 @@ class ObstacleGuard(_Guard):
         *,
         enabled: bool = True,
     ) -> None:
-        self.enabled = bool(enabled)
+        super().__init__(np.asarray(brake_mps2).size, enabled)
         self.center_m = np.asarray(center_m, dtype=np.float64).reshape(-1, 2)
         self.cx = np.ascontiguousarray(self.center_m[:, 0])  # contiguous for the hot loop
         self.cy = np.ascontiguousarray(self.center_m[:, 1])
@@ -583,8 +586,6 @@ class ObstacleGuard(_Guard):
         # the same operands as Python floats, for the scalar scan of a few (drone, disc) pairs
         self._rows = (self.cx.tolist(), self.cy.tolist(), self.guard_r.tolist())
         self._a_l = self.brake_mps2.tolist()
-        self.hits = np.zeros(self.brake_mps2.size, dtype=np.int64)  #: steps it acted, per drone
-        self.armed = False
 
     def arm(self, pos_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm for this tick only if some drone could reach a disc's guard zone.
@@ -737,13 +738,11 @@ class Geofence(_Guard):
         *,
         enabled: bool = True,
     ) -> None:
-        self.enabled = bool(enabled)
+        super().__init__(np.asarray(brake_mps2).size, enabled)
         self.segments = BoundarySegments.from_polygon(polygon)
         self.brake_mps2 = np.asarray(brake_mps2, dtype=np.float64)
         self.margin_m = GEOFENCE_MARGIN_M + 3.0 * nav_sigma_m  #: the fence's margin, m
         n = self.brake_mps2.size
-        self.hits = np.zeros(n, dtype=np.int64)  #: autopilot steps it acted, per drone
-        self.near = False  #: some drone may reach the margin this tick
         self.max_outside_m = np.zeros(n)  #: largest true excursion outside Ω per drone, m
 
     def arm(self, nav_xy_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
@@ -756,7 +755,13 @@ class Geofence(_Guard):
         """
         gap = self.segments.distance_m(nav_xy_m) - self.margin_m
         reach = _reach_m(v_mps, self.brake_mps2, dt_s)
-        self.near = bool(((gap <= reach + 1.0) | ~self.segments.contains(nav_xy_m)).any())
+        self.armed = bool(((gap <= reach + 1.0) | ~self.segments.contains(nav_xy_m)).any())
+
+    @property
+    def near(self) -> bool:
+        """:attr:`armed`: some drone may reach the margin this tick (the 48 Hz excursion log
+        runs then too)."""
+        return self.armed
 
     def note_outside(self, xy_m: FloatArray, counted: NDArray[np.bool_]) -> None:
         """Raise :attr:`max_outside_m` by the true excursions of the ``counted`` drones.
@@ -835,7 +840,7 @@ class NeighbourGuard(_Guard):
         *,
         enabled: bool = True,
     ) -> None:
-        self.enabled = bool(enabled)
+        super().__init__(np.asarray(brake_mps2).size, enabled)
         self.nav_sigma_m = float(nav_sigma_m)
         # (n, n) disc radius of drone j as drone i's centre sees it; both positions are nav
         # solutions, so 3σ of their difference (√2 σ per axis) is added.
@@ -848,8 +853,6 @@ class NeighbourGuard(_Guard):
         self._r = r.tolist()
         self._a_l = np.asarray(brake_mps2, dtype=np.float64).tolist()
         n = len(self._a_l)
-        self.hits = np.zeros(n, dtype=np.int64)  #: autopilot steps it changed a command
-        self.armed = False
         #: per drone: the neighbour reports it last received, or None
         self.views: list[PeerView | None] = [None] * n
 
