@@ -60,6 +60,29 @@ def _to_segment(
     return wx, wy, t
 
 
+@njit(cache=True, inline="always")
+def _argmin(d: np.ndarray) -> int:  # pragma: no cover - compiled
+    """np.argmin: the index of the first minimum (the first NaN if there is one)."""
+    best = 0
+    for j in range(1, d.shape[0]):
+        if d[best] == d[best] and (d[j] < d[best] or d[j] != d[j]):
+            best = j
+    return best
+
+
+@njit(cache=True, inline="always")
+def _allowed(
+    gap: float, a: float, t_r2: float, reaction_s: float, pull_floor: float, return_s: float
+) -> float:  # pragma: no cover - compiled
+    """The allowed approach speed of a gap: the braking speed (``braking_speed_mps``, t_r2
+    = t_r²) plus the pull-back min(max(gap, pull_floor), 0) / return_s."""
+    g = _nan_max(gap, 0.0)
+    v_allow = a * (math.sqrt(t_r2 + 2.0 * g / a) - reaction_s)
+    pull = _nan_min(_nan_max(gap, pull_floor), 0.0)
+    pull /= return_s
+    return v_allow + pull
+
+
 @njit(cache=True)
 def fence_kernel(
     xy: np.ndarray,
@@ -98,12 +121,7 @@ def fence_kernel(
         for j in range(s):
             wx, wy, t = _to_segment(x, y, ax[j], ay[j], dx[j], dy[j], inv_len2[j])
             wxs[j], wys[j], ts[j], ds[j] = wx, wy, t, math.hypot(wx, wy)
-        near = -1
-        if not all_inside and not inside[i]:  # np.argmin: the first minimum (NaN wins)
-            near = 0
-            for j in range(1, s):
-                if ds[near] == ds[near] and (ds[j] < ds[near] or ds[j] != ds[j]):
-                    near = j
+        near = -1 if all_inside or inside[i] else _argmin(ds)
         a = brake[i]
         vx, vy = vel[i, 0], vel[i, 1]
         n_corr = 0
@@ -120,11 +138,7 @@ def fence_kernel(
                 gap = -d - margin_m if j == near else math.inf
             if ts[j] <= 0.0 and inside[i]:
                 gap = math.inf  # vertex held by the previous segment
-            g = _nan_max(gap, 0.0)
-            v_allow = a * (math.sqrt(t_r + 2.0 * g / a) - reaction_s)
-            pull = _nan_min(_nan_max(gap, pull_floor), 0.0)
-            pull /= return_s
-            v_allow += pull
+            v_allow = _allowed(gap, a, t_r, reaction_s, pull_floor, return_s)
             if use_now:  # brake first (cap_approach)
                 u = ux * vel_now[i, 0]
                 u += uy * vel_now[i, 1]

@@ -17,6 +17,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from chaoswarm.core.config import GnssConfig
@@ -77,6 +78,32 @@ def gnss_params_from_config(gc: GnssConfig) -> GnssParams:
         bias_sigma_v_m=1.5 * bias,
         bias_tau_s=over.get("bias_tau_s", 60.0),
     )
+
+
+@njit(cache=True)
+def _propagate_kernel(
+    t_s: float,
+    true_pos: NDArray[np.float64],
+    true_vel: NDArray[np.float64],
+    err_pos: NDArray[np.float64],
+    err_vel: NDArray[np.float64],
+    fix_epoch_s: NDArray[np.float64],
+    baro: NDArray[np.float64],
+    with_baro: bool,
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+) -> None:  # pragma: no cover - compiled
+    """The last fix propagated to ``t_s`` into ``pos``, ``vel`` (n, 3): x, y = (truth + the
+    fix's error) + its velocity error × (t − epoch); z = the truth (+ ``baro`` (n,) if
+    ``with_baro``); v = truth + the fix's velocity error. The numpy expressions' operations
+    in their order (one call instead of eight: ~10 µs an autopilot step)."""
+    for i in range(true_pos.shape[0]):
+        age = t_s - fix_epoch_s[i]
+        for c in range(2):
+            pos[i, c] = (true_pos[i, c] + err_pos[i, c]) + err_vel[i, c] * age
+        pos[i, 2] = true_pos[i, 2] + baro[i] if with_baro else true_pos[i, 2]
+        for c in range(3):
+            vel[i, c] = true_vel[i, c] + err_vel[i, c]
 
 
 class TrueState:
@@ -164,6 +191,7 @@ class Navigation:
         )
         #: the last navigation solution, (n, 3) m and m/s (baro z)
         self.pos, self.vel = np.zeros((n, 3)), np.zeros((n, 3))
+        self._no_baro = np.zeros(n)
 
     def epoch(self, k: int) -> None:
         """Ask the receivers for a fix at step ``k``; a new fix resets that drone's nav error."""
@@ -196,19 +224,26 @@ class Navigation:
         integrates over the time since the fix's epoch. Returns (n, 3) position (true z)
         and (n, 3) velocity, m and m/s.
         """
-        truth = self.truth
-        truth.read(k)
-        age = k * self._dt - self._fix_epoch_s
-        pos = truth.pos + self._err_pos
-        pos[:, :2] += self._err_vel[:, :2] * age[:, None]
-        pos[:, 2] = truth.pos[:, 2]
-        return pos, truth.vel + self._err_vel
+        return self._propagated(k, None)
 
     def solve(self, k: int) -> None:
         """The autopilot's solution at step ``k`` into :attr:`pos`, :attr:`vel` (baro z)."""
-        nav_pos, nav_vel = self.horizontal(k)
-        nav_pos[:, 2] += self.baro_noise()
-        self.pos, self.vel = nav_pos, nav_vel
+        self.pos, self.vel = self._propagated(k, self.baro_noise())
+
+    def _propagated(
+        self, k: int, baro: NDArray[np.float64] | None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`horizontal` (``baro`` None) or :meth:`solve`'s solution with the (n,) baro
+        noise added to the true z, in one compiled call (:func:`_propagate_kernel`)."""
+        truth = self.truth
+        truth.read(k)
+        n = truth.pos.shape[0]
+        pos, vel = np.empty((n, 3)), np.empty((n, 3))
+        _propagate_kernel(
+            k * self._dt, truth.pos, truth.vel, self._err_pos, self._err_vel, self._fix_epoch_s,
+            self._no_baro if baro is None else baro, baro is not None, pos, vel,
+        )  # fmt: skip
+        return pos, vel
 
     def baro_noise(self) -> NDArray[np.float64]:
         """(n,) this autopilot step's baro altitude noise, m (see ``_baro_block``)."""
