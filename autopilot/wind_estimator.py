@@ -45,8 +45,32 @@ class _WindFilter:
     filterpy reference bank, and the crab angle their wind estimate calls for."""
 
     n: int
-    estimate_mps: NDArray[np.float64]  #: (n, 2) wind estimate (east, north), m/s
     _filters: list[KalmanFilter]
+
+    _x: NDArray[np.float64]  #: (n, d) the vectorised kernel's state
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """(n, d) the filter state, [w_e, w_n] or [w_e, w_n, θ] (a copy)."""
+        if self._filters:
+            return np.array([kf.x[:, 0] for kf in self._filters])
+        return self._x.copy()
+
+    @property
+    def estimate_mps(self) -> NDArray[np.float64]:
+        """(n, 2) wind estimate (east, north), m/s (a copy)."""
+        return self.state[:, :2]
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """(n, d, d) covariance of :attr:`state` (a copy)."""
+        if self._filters:
+            return np.array([kf.P for kf in self._filters])
+        return self._covariance()
+
+    def _covariance(self) -> NDArray[np.float64]:
+        """The vectorised kernel's (n, d, d) covariance."""
+        raise NotImplementedError
 
     @staticmethod
     def _check_params(name: str, n: int, **values: float) -> None:
@@ -173,18 +197,8 @@ class WindEstimator(_WindFilter):
             self._filters = self._bank(self._x, self._q_mat, self._r_mat, p0_mat)
 
     # ------------------------------------------------------------------ estimates
-    @property
-    def estimate_mps(self) -> NDArray[np.float64]:
-        """(n, 2) wind estimate (east, north), m/s (a copy)."""
-        if self._filters:
-            return np.array([kf.x[:, 0] for kf in self._filters])
-        return self._x.copy()
-
-    @property
-    def covariance(self) -> NDArray[np.float64]:
-        """(n, 2, 2) estimate covariance, (m/s)² (a copy)."""
-        if self._filters:
-            return np.array([kf.P for kf in self._filters])
+    def _covariance(self) -> NDArray[np.float64]:
+        """(n, 2, 2) estimate covariance, (m/s)²: p I per drone."""
         p = np.zeros((self.n, 2, 2))
         p[:, 0, 0] = self._var
         p[:, 1, 1] = self._var
@@ -326,27 +340,12 @@ class ScaledWindEstimator(_WindFilter):
             self._filters = self._bank(self._x, self._q, self._r, self._p)
 
     @property
-    def state(self) -> NDArray[np.float64]:
-        """(n, 3) [w_e, w_n, θ] (a copy)."""
-        if self._filters:
-            return np.array([kf.x[:, 0] for kf in self._filters])
-        return self._x.copy()
-
-    @property
-    def estimate_mps(self) -> NDArray[np.float64]:
-        """(n, 2) wind estimate (east, north), m/s (a copy)."""
-        return self.state[:, :2]
-
-    @property
     def airspeed_scale(self) -> NDArray[np.float64]:
         """(n,) θ: true air speed / nominal-drag air speed (1 = the nominal drag per mass)."""
         return self.state[:, 2]
 
-    @property
-    def covariance(self) -> NDArray[np.float64]:
-        """(n, 3, 3) covariance of [w_e, w_n, θ] (a copy)."""
-        if self._filters:
-            return np.array([kf.P for kf in self._filters])
+    def _covariance(self) -> NDArray[np.float64]:
+        """(n, 3, 3) covariance of [w_e, w_n, θ]."""
         return self._p.copy()
 
     def _step(self, z: NDArray[np.float64], u: NDArray[np.float64], ok: NDArray[np.bool_]) -> None:

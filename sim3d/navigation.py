@@ -35,6 +35,7 @@ __all__ = [
     "step_at",
 ]
 
+_F8 = NDArray[np.float64]
 BARO_SIGMA_M = 0.05  #: white noise of the onboard altitude (baro-like), m
 NAV_TIMEOUT_FIXES = 2.5  #: telemetry says 'no fix' once the fix is older than this many periods
 NAV_TIMEOUT_MIN_S = 0.5  #: ... but never sooner than this (fast or 'perfect' receivers)
@@ -82,28 +83,20 @@ def gnss_params_from_config(gc: GnssConfig) -> GnssParams:
 
 @njit(cache=True)
 def _propagate_kernel(
-    t_s: float,
-    true_pos: NDArray[np.float64],
-    true_vel: NDArray[np.float64],
-    err_pos: NDArray[np.float64],
-    err_vel: NDArray[np.float64],
-    fix_epoch_s: NDArray[np.float64],
-    baro: NDArray[np.float64],
-    with_baro: bool,
-    pos: NDArray[np.float64],
-    vel: NDArray[np.float64],
+    t_s: float, tp: _F8, tv: _F8, ep: _F8, ev: _F8, epoch: _F8, baro: _F8, pos: _F8, vel: _F8
 ) -> None:  # pragma: no cover - compiled
     """The last fix propagated to ``t_s`` into ``pos``, ``vel`` (n, 3): x, y = (truth + the
-    fix's error) + its velocity error × (t − epoch); z = the truth (+ ``baro`` (n,) if
-    ``with_baro``); v = truth + the fix's velocity error. The numpy expressions' operations
-    in their order (one call instead of eight: ~10 µs an autopilot step)."""
-    for i in range(true_pos.shape[0]):
-        age = t_s - fix_epoch_s[i]
+    fix's error) + its velocity error × (t − epoch); z = the truth (+ ``baro`` (n,); none if
+    it is empty); v = truth + the fix's velocity error. The numpy expressions' operations
+    in their order (one call instead of eight: ~10 µs an autopilot step). ``tp``, ``tv``: true
+    position and velocity; ``ep``, ``ev``: the fix's errors, (n, 3); ``epoch``: (n,) its epoch."""
+    for i in range(tp.shape[0]):
+        age = t_s - epoch[i]
         for c in range(2):
-            pos[i, c] = (true_pos[i, c] + err_pos[i, c]) + err_vel[i, c] * age
-        pos[i, 2] = true_pos[i, 2] + baro[i] if with_baro else true_pos[i, 2]
+            pos[i, c] = (tp[i, c] + ep[i, c]) + ev[i, c] * age
+        pos[i, 2] = tp[i, 2] + baro[i] if baro.shape[0] else tp[i, 2]
         for c in range(3):
-            vel[i, c] = true_vel[i, c] + err_vel[i, c]
+            vel[i, c] = tv[i, c] + ev[i, c]
 
 
 class TrueState:
@@ -191,7 +184,7 @@ class Navigation:
         )
         #: the last navigation solution, (n, 3) m and m/s (baro z)
         self.pos, self.vel = np.zeros((n, 3)), np.zeros((n, 3))
-        self._no_baro = np.zeros(n)
+        self._no_baro = np.zeros(0)  # the kernel's 'no baro' (true z)
 
     def epoch(self, k: int) -> None:
         """Ask the receivers for a fix at step ``k``; a new fix resets that drone's nav error."""
@@ -241,7 +234,7 @@ class Navigation:
         pos, vel = np.empty((n, 3)), np.empty((n, 3))
         _propagate_kernel(
             k * self._dt, truth.pos, truth.vel, self._err_pos, self._err_vel, self._fix_epoch_s,
-            self._no_baro if baro is None else baro, baro is not None, pos, vel,
+            self._no_baro if baro is None else baro, pos, vel,
         )  # fmt: skip
         return pos, vel
 
