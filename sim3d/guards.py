@@ -942,29 +942,32 @@ class NeighbourGuard(_Guard):
         A pair is skipped when g exceeds the stopping distance from |v_i|max + |w_j|
         (:func:`_stop_bound_m`): then V + w_j · u > |v_i|max and the cap cannot bind.
         """
-        a_l = self._a_l
+        a_l, views, hypot = self._a_l, self.views, math.hypot  # locals: a hot loop
         drone: list[int] = []
         ux: list[float] = []
         uy: list[float] = []
         v_allow: list[float] = []
-        for i in range(len(flying)):
-            view = self.views[i]
+        everyone = range(len(flying))
+        for i in everyone:
+            view = views[i]
             if not flying[i] or view is None:
                 continue
             t_rep, q, w, live = view
             px, py = p[i]
-            f = max(math.hypot(*vc[i]), math.hypot(*vn[i]))
-            a_i = a_l[i]
-            for j in range(len(flying)):
+            vci, vni = vc[i], vn[i]
+            f = max(hypot(vci[0], vci[1]), hypot(vni[0], vni[1]))
+            a_i, r_i = a_l[i], self._r[i]
+            for j in everyone:
                 if j == i or not live[j]:
                     continue
                 age = t - t_rep[j]
                 wx, wy = w[j]
-                rx = q[j][0] + wx * age - px  # drone i -> where it believes drone j is
-                ry = q[j][1] + wy * age - py
-                d = math.hypot(rx, ry)
-                gap = d - self._r[i][j]
-                if gap > _stop_bound_m(f + math.hypot(wx, wy), a_i, GUARD_REACTION_S):
+                qj = q[j]
+                rx = qj[0] + wx * age - px  # drone i -> where it believes drone j is
+                ry = qj[1] + wy * age - py
+                d = hypot(rx, ry)
+                gap = d - r_i[j]
+                if gap > _stop_bound_m(f + hypot(wx, wy), a_i, GUARD_REACTION_S):
                     continue
                 inv = 1.0 / max(d, 1e-9)
                 ex, ey = rx * inv, ry * inv
