@@ -15,7 +15,10 @@ scans the few (drone, disc) pairs a stopping-distance bound keeps (:func:`_stop_
 in plain Python floats, bit-identical to the dense numpy form, which stays as its
 fallback (two discs at once, many pairs): measured on
 ``bench/sitl_speed.py``, the scalar scan buys ~11 % of the whole mission for the obstacle
-guard (kept) and ~3 % for the geofence, which runs its one vectorised form.
+guard (kept). The geofence runs one compiled loop (:mod:`sim3d._fence_kernel`, bit-identical
+to its numpy form :func:`_geofence_dense`, which stays as the reference and as the fallback
+for a drone capped by two segments at once): the numpy form's ~40 small calls were ~7 % of
+that mission.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from typing import Any, TypeVar
 import numpy as np
 import shapely
 from numpy.typing import NDArray
+
+from ._fence_kernel import distance_kernel, fence_kernel
 
 __all__ = [
     "GEOFENCE_MARGIN_M",
@@ -63,8 +68,11 @@ _SCALAR_PAIRS_MAX = 64
 #: ``shapely.contains_xy`` minus its Python wrapper (argument juggling and a ``prepare``
 #: call per call, ~3 µs of the ~4 µs at three drones); the wrapper's body is this ufunc.
 _contains_xy = getattr(getattr(shapely, "lib", None), "contains_xy", shapely.contains_xy)
+FloatArray = NDArray[np.float64]  #: a float64 array (the shapes are in each docstring)
+#: (n,) track (rad) and speed (m/s) of a command, or the two (n, 2) of a velocity pair
+TrackSpeed = tuple[FloatArray, FloatArray]
 #: a float or an array of them (:func:`_stop_bound_m` serves both scans)
-_F = TypeVar("_F", float, NDArray[np.float64])
+_F = TypeVar("_F", float, FloatArray)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -78,12 +86,12 @@ class BoundarySegments:
     (prepared) answers the inside test.
     """
 
-    start_m: NDArray[np.float64]  #: (s, 2) segment start points, m
-    delta_m: NDArray[np.float64]  #: (s, 2) end − start, m
-    len2_m2: NDArray[np.float64]  #: (s,) squared lengths, m²
+    start_m: FloatArray  #: (s, 2) segment start points, m
+    delta_m: FloatArray  #: (s, 2) end − start, m
+    len2_m2: FloatArray  #: (s,) squared lengths, m²
     polygon: Any  #: the shapely polygon (prepared), for :meth:`contains`
     #: contiguous (ax, ay, dx, dy, 1/len²), each (s,): the hot loop's operands
-    _cols: tuple[NDArray[np.float64], ...] = field(init=False, repr=False, compare=False)
+    _cols: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a, d = self.start_m, self.delta_m
@@ -105,9 +113,7 @@ class BoundarySegments:
         shapely.prepare(polygon)
         return cls(a, d, np.einsum("sj,sj->s", d, d), polygon)
 
-    def nearest(
-        self, xy_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def nearest(self, xy_m: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Nearest point of every segment to every position.
 
         Parameters
@@ -125,8 +131,8 @@ class BoundarySegments:
         return np.stack([wx, wy], axis=-1), t, dist
 
     def _components(
-        self, xy_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        self, xy_m: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """:meth:`nearest` as (n, s) components wx, wy, t, dist (no (n, s, 2) temporaries)."""
         ax, ay, dx, dy, inv = self._cols
         rx = xy_m[:, 0:1] - ax
@@ -142,11 +148,16 @@ class BoundarySegments:
         wy -= ry
         return wx, wy, t, np.hypot(wx, wy)
 
-    def distance_m(self, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(n,) distance from each position to the nearest boundary point, m."""
-        return self._components(xy_m)[3].min(axis=1)
+    def distance_m(self, xy_m: FloatArray) -> FloatArray:
+        """(n,) distance from each position to the nearest boundary point, m (one compiled
+        loop, :func:`sim3d._fence_kernel.distance_kernel`: the operations of
+        :meth:`nearest`, bit for bit)."""
+        xy = np.ascontiguousarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        out = np.empty(xy.shape[0])
+        distance_kernel(xy, *self._cols, out)
+        return out
 
-    def contains(self, xy_m: NDArray[np.float64]) -> NDArray[np.bool_]:
+    def contains(self, xy_m: FloatArray) -> NDArray[np.bool_]:
         """(n,) whether each position is strictly inside Ω (in a hole or on the outline: not).
 
         ``shapely.contains_xy`` on the prepared polygon (its ufunc, called directly):
@@ -155,7 +166,7 @@ class BoundarySegments:
         """
         return _contains_xy(self.polygon, xy_m[:, 0], xy_m[:, 1])
 
-    def outside_m(self, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    def outside_m(self, xy_m: FloatArray) -> FloatArray:
         """(n,) distance outside Ω, m (0 for a position inside)."""
         inside = self.contains(xy_m)
         out = np.zeros(inside.shape)
@@ -165,8 +176,8 @@ class BoundarySegments:
 
 
 def braking_speed_mps(
-    gap_m: NDArray[np.float64], brake_mps2: NDArray[np.float64] | float, reaction_s: float
-) -> NDArray[np.float64]:
+    gap_m: FloatArray, brake_mps2: FloatArray | float, reaction_s: float
+) -> FloatArray:
     """Largest approach speed that can still be killed within ``gap_m`` (0 for gap ≤ 0).
 
     d = v t_r + v² / (2 a)  ⇒  v = a (√(t_r² + 2 d / a) − t_r); shapes broadcast.
@@ -176,12 +187,19 @@ def braking_speed_mps(
     return a * (np.sqrt(reaction_s * reaction_s + 2.0 * g / a) - reaction_s)
 
 
+def _braking_speed_f(gap_m: float, brake_mps2: float) -> float:
+    """:func:`braking_speed_mps` of one pair in Python floats (its operations, in its order:
+    the sparse scans' values are the dense form's bit for bit), t_r = :data:`GUARD_REACTION_S`."""
+    tr2 = GUARD_REACTION_S * GUARD_REACTION_S
+    return brake_mps2 * (math.sqrt(tr2 + 2.0 * max(gap_m, 0.0) / brake_mps2) - GUARD_REACTION_S)
+
+
 def cap_approach(
-    vel_cmd_mps: NDArray[np.float64],
-    toward: NDArray[np.float64],
-    v_allow_mps: NDArray[np.float64],
-    vel_now_mps: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    vel_cmd_mps: FloatArray,
+    toward: FloatArray,
+    v_allow_mps: FloatArray,
+    vel_now_mps: FloatArray | None = None,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Remove from each command the approach speed toward each hazard beyond its limit.
 
     The component along ``toward`` above ``v_allow_mps`` is taken out; the rest of the
@@ -215,12 +233,12 @@ def cap_approach(
 
 
 def _cap_xy(
-    vel_cmd_mps: NDArray[np.float64],
-    ux: NDArray[np.float64],
-    uy: NDArray[np.float64],
-    v_allow_mps: NDArray[np.float64],
-    vel_now_mps: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    vel_cmd_mps: FloatArray,
+    ux: FloatArray,
+    uy: FloatArray,
+    v_allow_mps: FloatArray,
+    vel_now_mps: FloatArray | None,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
     """:func:`cap_approach` on the (n, m) components of ``toward`` (the hot-loop form)."""
     if ux.shape[1] == 0:
         return vel_cmd_mps, np.zeros(ux.shape[0], dtype=bool)
@@ -242,9 +260,7 @@ def _cap_xy(
     return out, hit
 
 
-def _heading_velocity(
-    track: NDArray[np.float64], speed: NDArray[np.float64]
-) -> NDArray[np.float64]:
+def _heading_velocity(track: FloatArray, speed: FloatArray) -> FloatArray:
     """(n, 2) ground velocity speed · (cos track, sin track), m/s, without column_stack."""
     v = np.empty((track.shape[0], 2))
     np.cos(track, out=v[:, 0])
@@ -331,9 +347,9 @@ def _cap_pairs(
 
 def _capped_track_speed(
     capped: dict[int, tuple[float, float]],
-    track: NDArray[np.float64],
-    speed: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    track: FloatArray,
+    speed: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """:func:`_track_speed` for the drones in ``capped`` (drone → capped (v_x, v_y), m/s).
 
     Returns new (n,) track (rad) and speed (m/s) arrays and (n,) which drones changed.
@@ -352,11 +368,11 @@ def _capped_track_speed(
 
 
 def _track_speed(
-    v: NDArray[np.float64],
+    v: FloatArray,
     hit: NDArray[np.bool_],
-    track: NDArray[np.float64],
-    speed: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    track: FloatArray,
+    speed: FloatArray,
+) -> TrackSpeed:
     """(n,) track (rad) and speed (m/s) of the velocities ``v`` (n, 2) where ``hit``.
 
     A velocity below 1 µm/s keeps the commanded track (its direction is noise).
@@ -367,17 +383,17 @@ def _track_speed(
 
 
 def geofence_velocity(
-    xy_m: NDArray[np.float64],
-    vel_mps: NDArray[np.float64],
+    xy_m: FloatArray,
+    vel_mps: FloatArray,
     segments: BoundarySegments,
     margin_m: float,
-    brake_mps2: NDArray[np.float64],
+    brake_mps2: FloatArray,
     *,
     reaction_s: float = 0.6,
     return_s: float = 2.0,
     return_max_mps: float = 2.0,
-    vel_now_mps: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    vel_now_mps: FloatArray | None = None,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Cap each drone's velocity toward Ω's boundary so that it can stop ``margin_m`` inside.
 
     Like the obstacle guard, per boundary segment: the component of the commanded
@@ -417,9 +433,44 @@ def geofence_velocity(
     """
     a = np.asarray(brake_mps2, dtype=np.float64)
     if a.shape != xy_m.shape[:1]:  # broadcast_to costs ~10 µs a call even when it is a no-op
-        a = np.broadcast_to(a, xy_m.shape[:1])
-    wx, wy, t, dist = segments._components(xy_m)
+        a = np.ascontiguousarray(np.broadcast_to(a, xy_m.shape[:1]))
     inside = segments.contains(xy_m)
+    xy = np.ascontiguousarray(xy_m, dtype=np.float64)
+    vel = np.ascontiguousarray(vel_mps, dtype=np.float64)
+    now = vel if vel_now_mps is None else np.ascontiguousarray(vel_now_mps, dtype=np.float64)
+    out = np.empty_like(vel)
+    hit = np.empty(xy.shape[0], dtype=np.bool_)
+    all_in = bool(np.count_nonzero(inside) == inside.size)
+    ax, ay, dx, dy, inv = segments._cols
+    status = fence_kernel(
+        xy, vel, now, vel_now_mps is not None, ax, ay, dx, dy, inv, inside, all_in,
+        float(margin_m), a, float(reaction_s), float(return_s),
+        -return_max_mps * return_s, out, hit,
+    )  # fmt: skip
+    if status == 0:
+        return out, hit
+    return _geofence_dense(
+        xy_m, vel_mps, segments, margin_m, a, inside, reaction_s, return_s, return_max_mps,
+        vel_now_mps,
+    )  # fmt: skip
+
+
+def _geofence_dense(
+    xy_m: FloatArray,
+    vel_mps: FloatArray,
+    segments: BoundarySegments,
+    margin_m: float,
+    a: FloatArray,
+    inside: NDArray[np.bool_],
+    reaction_s: float,
+    return_s: float,
+    return_max_mps: float,
+    vel_now_mps: FloatArray | None,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`geofence_velocity` in numpy on (n, s) arrays: the reference the compiled
+    kernel (:mod:`sim3d._fence_kernel`) equals bit for bit, and its fallback when a drone
+    takes two corrections at once. ``a``: (n,) braking budgets; ``inside``: (n,) in Ω."""
+    wx, wy, t, dist = segments._components(xy_m)
     inv = 1.0 / np.maximum(dist, 1e-9)
     ux, uy = wx * inv, wy * inv  # (n, s): inside -> toward the wall (outward)
     gap = dist - margin_m
@@ -442,15 +493,13 @@ def geofence_velocity(
 
 
 # -- the three guards, with their state ------------------------------------------------------
-def _reach_m(
-    v_mps: NDArray[np.float64], brake_mps2: NDArray[np.float64], dt_s: float
-) -> NDArray[np.float64]:
+def _reach_m(v_mps: FloatArray, brake_mps2: FloatArray, dt_s: float) -> FloatArray:
     """Arming bound: distance flown at ``v_mps`` over a tick (1.25 v: the flown speed may
     overshoot the command a little) plus the stopping distance from it, m."""
     return v_mps * (1.25 * dt_s + GUARD_REACTION_S) + v_mps * v_mps / (2.0 * brake_mps2)
 
 
-def brake_budget_mps2(max_tilt_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+def brake_budget_mps2(max_tilt_rad: FloatArray) -> FloatArray:
     """(n,) the guards' braking budget :data:`GUARD_BRAKE_FRACTION` · g tan(tilt_max), m/s²."""
     from chaoswarm.core.airframes import G_MPS2
 
@@ -461,15 +510,18 @@ class _Guard:
     """What the three onboard guards share: the per-drone count :attr:`hits` of the steps
     a guard changed the command, and the (track, speed) of a capped command."""
 
-    hits: NDArray[np.int64]  #: (n,) autopilot steps the guard changed the command
+    def __init__(self, n: int, enabled: bool) -> None:
+        self.enabled = bool(enabled)  #: off: the guard never changes a command
+        self.hits = np.zeros(n, dtype=np.int64)  #: (n,) autopilot steps it changed a command
+        self.armed = False  #: some drone may reach the hazard this tick
 
     def _counted(
         self,
-        v: NDArray[np.float64],
+        v: FloatArray,
         hit: NDArray[np.bool_],
-        track: NDArray[np.float64],
-        speed: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
         """(n,) track, rad, and speed, m/s, of the capped velocities ``v`` (n, 2) where
         ``hit``, the command elsewhere; counts the ``hit`` drones."""
         if not hit.any():
@@ -480,9 +532,9 @@ class _Guard:
     def _counted_pairs(
         self,
         capped: dict[int, tuple[float, float]],
-        track: NDArray[np.float64],
-        speed: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
         """:meth:`_counted` for the sparse scan's ``capped`` {drone: (v_x, v_y)} m/s."""
         if not capped:
             return track, speed
@@ -516,14 +568,14 @@ class ObstacleGuard(_Guard):
 
     def __init__(
         self,
-        center_m: NDArray[np.float64],
-        radius_m: NDArray[np.float64],
-        half_span_m: NDArray[np.float64],
-        brake_mps2: NDArray[np.float64],
+        center_m: FloatArray,
+        radius_m: FloatArray,
+        half_span_m: FloatArray,
+        brake_mps2: FloatArray,
         *,
         enabled: bool = True,
     ) -> None:
-        self.enabled = bool(enabled)
+        super().__init__(np.asarray(brake_mps2).size, enabled)
         self.center_m = np.asarray(center_m, dtype=np.float64).reshape(-1, 2)
         self.cx = np.ascontiguousarray(self.center_m[:, 0])  # contiguous for the hot loop
         self.cy = np.ascontiguousarray(self.center_m[:, 1])
@@ -534,10 +586,8 @@ class ObstacleGuard(_Guard):
         # the same operands as Python floats, for the scalar scan of a few (drone, disc) pairs
         self._rows = (self.cx.tolist(), self.cy.tolist(), self.guard_r.tolist())
         self._a_l = self.brake_mps2.tolist()
-        self.hits = np.zeros(self.brake_mps2.size, dtype=np.int64)  #: steps it acted, per drone
-        self.armed = False
 
-    def arm(self, pos_m: NDArray[np.float64], v_mps: NDArray[np.float64], dt_s: float) -> None:
+    def arm(self, pos_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm for this tick only if some drone could reach a disc's guard zone.
 
         ``pos_m``: (n, 3) true positions, m; ``v_mps``: (n,) the fastest speed each drone
@@ -553,11 +603,11 @@ class ObstacleGuard(_Guard):
 
     def apply(
         self,
-        pos_m: NDArray[np.float64],
-        vel_m: NDArray[np.float64],
-        track: NDArray[np.float64],
-        speed: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        pos_m: FloatArray,
+        vel_m: FloatArray,
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
         """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
 
         ``pos_m``, ``vel_m``: (n, 3) true positions and velocities (the range sensor sees
@@ -569,21 +619,19 @@ class ObstacleGuard(_Guard):
         v = _heading_velocity(track, speed)  # (n, 2)
         # The few pairs left, in Python floats: the full computation's operations and order.
         a_l = self._a_l
-        tr2 = GUARD_REACTION_S * GUARD_REACTION_S
         ux, uy, v_allow = [], [], []
         for i, x, y, d, g in zip(drone, rx, ry, dist, gap, strict=True):
             inv = -1.0 / max(d, 1e-9)  # toward = drone -> disc centre
             ux.append(x * inv)
             uy.append(y * inv)
-            ai = a_l[i]
-            v_allow.append(ai * (math.sqrt(tr2 + 2.0 * max(g, 0.0) / ai) - GUARD_REACTION_S))
+            v_allow.append(_braking_speed_f(g, a_l[i]))
         capped = _cap_pairs(drone, ux, uy, v_allow, v.tolist(), vel_m[:, :2].tolist())
         if capped is None:  # two discs capping one drone, or a NaN: the full computation
             return self.dense(pos_m, vel_m, v, track, speed)
         return self._counted_pairs(capped, track, speed)
 
     def _pairs(
-        self, pos: NDArray[np.float64], vel_now: NDArray[np.float64], speed: NDArray[np.float64]
+        self, pos: FloatArray, vel_now: FloatArray, speed: FloatArray
     ) -> tuple[list[int], list[float], list[float], list[float], list[float]]:
         """The (drone, disc) pairs the guard must evaluate, as lists.
 
@@ -633,12 +681,12 @@ class ObstacleGuard(_Guard):
 
     def dense(
         self,
-        pos: NDArray[np.float64],
-        vel_now: NDArray[np.float64],
-        v: NDArray[np.float64],
-        track: NDArray[np.float64],
-        speed: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        pos: FloatArray,
+        vel_now: FloatArray,
+        v: FloatArray,
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
         """:meth:`apply`'s full computation, vectorised over every (drone, disc) pair.
 
         ``pos``, ``vel_now``: (n, 3) true positions and velocities; ``v``: (n, 2)
@@ -685,21 +733,19 @@ class Geofence(_Guard):
     def __init__(
         self,
         polygon: Any,
-        brake_mps2: NDArray[np.float64],
+        brake_mps2: FloatArray,
         nav_sigma_m: float,
         *,
         enabled: bool = True,
     ) -> None:
-        self.enabled = bool(enabled)
+        super().__init__(np.asarray(brake_mps2).size, enabled)
         self.segments = BoundarySegments.from_polygon(polygon)
         self.brake_mps2 = np.asarray(brake_mps2, dtype=np.float64)
         self.margin_m = GEOFENCE_MARGIN_M + 3.0 * nav_sigma_m  #: the fence's margin, m
         n = self.brake_mps2.size
-        self.hits = np.zeros(n, dtype=np.int64)  #: autopilot steps it acted, per drone
-        self.near = False  #: some drone may reach the margin this tick
         self.max_outside_m = np.zeros(n)  #: largest true excursion outside Ω per drone, m
 
-    def arm(self, nav_xy_m: NDArray[np.float64], v_mps: NDArray[np.float64], dt_s: float) -> None:
+    def arm(self, nav_xy_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm (the fence and the 48 Hz excursion log) only if a drone can reach its margin.
 
         Same bound as :meth:`ObstacleGuard.arm` (``v_mps``: (n,) the fastest command of the
@@ -709,9 +755,15 @@ class Geofence(_Guard):
         """
         gap = self.segments.distance_m(nav_xy_m) - self.margin_m
         reach = _reach_m(v_mps, self.brake_mps2, dt_s)
-        self.near = bool(((gap <= reach + 1.0) | ~self.segments.contains(nav_xy_m)).any())
+        self.armed = bool(((gap <= reach + 1.0) | ~self.segments.contains(nav_xy_m)).any())
 
-    def note_outside(self, xy_m: NDArray[np.float64], counted: NDArray[np.bool_]) -> None:
+    @property
+    def near(self) -> bool:
+        """:attr:`armed`: some drone may reach the margin this tick (the 48 Hz excursion log
+        runs then too)."""
+        return self.armed
+
+    def note_outside(self, xy_m: FloatArray, counted: NDArray[np.bool_]) -> None:
         """Raise :attr:`max_outside_m` by the true excursions of the ``counted`` drones.
 
         ``xy_m``: (n, 2) true positions, m. All inside: every excursion is 0 and the
@@ -723,11 +775,11 @@ class Geofence(_Guard):
 
     def apply(
         self,
-        xy: NDArray[np.float64],
-        vel_now: NDArray[np.float64],
-        track: NDArray[np.float64],
-        speed: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        xy: FloatArray,
+        vel_now: FloatArray,
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
         """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
 
         ``xy``, ``vel_now``: (n, 2) navigation position, m, and velocity, m/s.
@@ -782,13 +834,13 @@ class NeighbourGuard(_Guard):
 
     def __init__(
         self,
-        half_span_m: NDArray[np.float64],
-        brake_mps2: NDArray[np.float64],
+        half_span_m: FloatArray,
+        brake_mps2: FloatArray,
         nav_sigma_m: float,
         *,
         enabled: bool = True,
     ) -> None:
-        self.enabled = bool(enabled)
+        super().__init__(np.asarray(brake_mps2).size, enabled)
         self.nav_sigma_m = float(nav_sigma_m)
         # (n, n) disc radius of drone j as drone i's centre sees it; both positions are nav
         # solutions, so 3σ of their difference (√2 σ per axis) is added.
@@ -801,8 +853,6 @@ class NeighbourGuard(_Guard):
         self._r = r.tolist()
         self._a_l = np.asarray(brake_mps2, dtype=np.float64).tolist()
         n = len(self._a_l)
-        self.hits = np.zeros(n, dtype=np.int64)  #: autopilot steps it changed a command
-        self.armed = False
         #: per drone: the neighbour reports it last received, or None
         self.views: list[PeerView | None] = [None] * n
 
@@ -810,8 +860,8 @@ class NeighbourGuard(_Guard):
         self,
         t_s: float,
         flying: list[int],
-        v_mps: NDArray[np.float64],
-        xy_m: NDArray[np.float64],
+        v_mps: FloatArray,
+        xy_m: FloatArray,
         dt_s: float,
     ) -> None:
         """Arm for this tick only if some pair of flying drones could meet.
@@ -850,11 +900,11 @@ class NeighbourGuard(_Guard):
         self,
         t_s: float,
         flying: list[bool],
-        nav_pos: NDArray[np.float64],
-        nav_vel: NDArray[np.float64],
-        track: NDArray[np.float64],
-        speed: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        nav_pos: FloatArray,
+        nav_vel: FloatArray,
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
         """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
 
         ``t_s``: now, s; ``flying``: (n,) which drones fly; ``nav_pos``/``nav_vel``: (n, ≥ 2)
@@ -892,34 +942,36 @@ class NeighbourGuard(_Guard):
         A pair is skipped when g exceeds the stopping distance from |v_i|max + |w_j|
         (:func:`_stop_bound_m`): then V + w_j · u > |v_i|max and the cap cannot bind.
         """
-        a_l = self._a_l
-        tr2 = GUARD_REACTION_S * GUARD_REACTION_S
+        a_l, views, hypot = self._a_l, self.views, math.hypot  # locals: a hot loop
         drone: list[int] = []
         ux: list[float] = []
         uy: list[float] = []
         v_allow: list[float] = []
-        for i in range(len(flying)):
-            view = self.views[i]
+        everyone = range(len(flying))
+        for i in everyone:
+            view = views[i]
             if not flying[i] or view is None:
                 continue
             t_rep, q, w, live = view
             px, py = p[i]
-            f = max(math.hypot(*vc[i]), math.hypot(*vn[i]))
-            a_i = a_l[i]
-            for j in range(len(flying)):
+            vci, vni = vc[i], vn[i]
+            f = max(hypot(vci[0], vci[1]), hypot(vni[0], vni[1]))
+            a_i, r_i = a_l[i], self._r[i]
+            for j in everyone:
                 if j == i or not live[j]:
                     continue
                 age = t - t_rep[j]
                 wx, wy = w[j]
-                rx = q[j][0] + wx * age - px  # drone i -> where it believes drone j is
-                ry = q[j][1] + wy * age - py
-                d = math.hypot(rx, ry)
-                gap = d - self._r[i][j]
-                if gap > _stop_bound_m(f + math.hypot(wx, wy), a_i, GUARD_REACTION_S):
+                qj = q[j]
+                rx = qj[0] + wx * age - px  # drone i -> where it believes drone j is
+                ry = qj[1] + wy * age - py
+                d = hypot(rx, ry)
+                gap = d - r_i[j]
+                if gap > _stop_bound_m(f + hypot(wx, wy), a_i, GUARD_REACTION_S):
                     continue
                 inv = 1.0 / max(d, 1e-9)
                 ex, ey = rx * inv, ry * inv
-                va = a_i * (math.sqrt(tr2 + 2.0 * max(gap, 0.0) / a_i) - GUARD_REACTION_S)
+                va = _braking_speed_f(gap, a_i)
                 drone.append(i)
                 ux.append(ex)
                 uy.append(ey)

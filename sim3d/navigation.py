@@ -17,6 +17,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from chaoswarm.core.config import GnssConfig
@@ -34,6 +35,7 @@ __all__ = [
     "step_at",
 ]
 
+_F8 = NDArray[np.float64]
 BARO_SIGMA_M = 0.05  #: white noise of the onboard altitude (baro-like), m
 NAV_TIMEOUT_FIXES = 2.5  #: telemetry says 'no fix' once the fix is older than this many periods
 NAV_TIMEOUT_MIN_S = 0.5  #: ... but never sooner than this (fast or 'perfect' receivers)
@@ -77,6 +79,24 @@ def gnss_params_from_config(gc: GnssConfig) -> GnssParams:
         bias_sigma_v_m=1.5 * bias,
         bias_tau_s=over.get("bias_tau_s", 60.0),
     )
+
+
+@njit(cache=True)
+def _propagate_kernel(
+    t_s: float, tp: _F8, tv: _F8, ep: _F8, ev: _F8, epoch: _F8, baro: _F8, pos: _F8, vel: _F8
+) -> None:  # pragma: no cover - compiled
+    """The last fix propagated to ``t_s`` into ``pos``, ``vel`` (n, 3): x, y = (truth + the
+    fix's error) + its velocity error × (t − epoch); z = the truth (+ ``baro`` (n,); none if
+    it is empty); v = truth + the fix's velocity error. The numpy expressions' operations
+    in their order (one call instead of eight: ~10 µs an autopilot step). ``tp``, ``tv``: true
+    position and velocity; ``ep``, ``ev``: the fix's errors, (n, 3); ``epoch``: (n,) its epoch."""
+    for i in range(tp.shape[0]):
+        age = t_s - epoch[i]
+        for c in range(2):
+            pos[i, c] = (tp[i, c] + ep[i, c]) + ev[i, c] * age
+        pos[i, 2] = tp[i, 2] + baro[i] if baro.shape[0] else tp[i, 2]
+        for c in range(3):
+            vel[i, c] = tv[i, c] + ev[i, c]
 
 
 class TrueState:
@@ -164,6 +184,7 @@ class Navigation:
         )
         #: the last navigation solution, (n, 3) m and m/s (baro z)
         self.pos, self.vel = np.zeros((n, 3)), np.zeros((n, 3))
+        self._no_baro = np.zeros(0)  # the kernel's 'no baro' (true z)
 
     def epoch(self, k: int) -> None:
         """Ask the receivers for a fix at step ``k``; a new fix resets that drone's nav error."""
@@ -196,19 +217,26 @@ class Navigation:
         integrates over the time since the fix's epoch. Returns (n, 3) position (true z)
         and (n, 3) velocity, m and m/s.
         """
-        truth = self.truth
-        truth.read(k)
-        age = k * self._dt - self._fix_epoch_s
-        pos = truth.pos + self._err_pos
-        pos[:, :2] += self._err_vel[:, :2] * age[:, None]
-        pos[:, 2] = truth.pos[:, 2]
-        return pos, truth.vel + self._err_vel
+        return self._propagated(k, None)
 
     def solve(self, k: int) -> None:
         """The autopilot's solution at step ``k`` into :attr:`pos`, :attr:`vel` (baro z)."""
-        nav_pos, nav_vel = self.horizontal(k)
-        nav_pos[:, 2] += self.baro_noise()
-        self.pos, self.vel = nav_pos, nav_vel
+        self.pos, self.vel = self._propagated(k, self.baro_noise())
+
+    def _propagated(
+        self, k: int, baro: NDArray[np.float64] | None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`horizontal` (``baro`` None) or :meth:`solve`'s solution with the (n,) baro
+        noise added to the true z, in one compiled call (:func:`_propagate_kernel`)."""
+        truth = self.truth
+        truth.read(k)
+        n = truth.pos.shape[0]
+        pos, vel = np.empty((n, 3)), np.empty((n, 3))
+        _propagate_kernel(
+            k * self._dt, truth.pos, truth.vel, self._err_pos, self._err_vel, self._fix_epoch_s,
+            self._no_baro if baro is None else baro, pos, vel,
+        )  # fmt: skip
+        return pos, vel
 
     def baro_noise(self) -> NDArray[np.float64]:
         """(n,) this autopilot step's baro altitude noise, m (see ``_baro_block``)."""
