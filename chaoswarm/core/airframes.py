@@ -185,24 +185,9 @@ def load_airframe(name: str) -> Airframe:
     return parse_airframe(urdf_dir() / f"{name}.urdf")
 
 
-#: ``<param>`` names stored on :class:`Airframe` as they are (same name, SI units).
-_PLAIN_PARAMS = (
-    "kf_n_per_radps2",
-    "km_nm_per_radps2",
-    "motor_tau_s",
-    "max_rotor_speed_radps",
-    "min_rotor_speed_radps",
-    "drag_coeff_xy_n_per_mps2",
-    "drag_coeff_z_n_per_mps2",
-    "powertrain_efficiency",
-    "max_speed_mps",
-    "battery_wh",
-    "rotor_radius_m",
-    "blade_solidity",
-    "profile_drag_coeff",
-    "induced_power_factor",
-    "fuselage_drag_ratio",
-)
+#: The required ``<param>`` values stored on :class:`Airframe` as they are (same name, SI
+#: units); the one in degrees is converted.
+_PLAIN_PARAMS = tuple(k for k in REQUIRED_PARAMS if k != "max_tilt_deg")
 
 
 def parse_airframe(path: Path | str) -> Airframe:
