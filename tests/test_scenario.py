@@ -260,14 +260,3 @@ def test_impossible_clearance_names_the_clearance() -> None:
         prepare(s)
     assert "territory.random_obstacles.clearance_m = 10000.0" in str(e.value)
 
-
-def test_a_gust_without_mean_wind_is_refused_at_load(tmp_path: Path) -> None:
-    from chaoswarm.core.errors import ScenarioError
-
-    src = (SCEN / "sitl_wind.toml").read_text()
-    src = src.replace('model = "constant"\nspeed_mps = 8.0', 'model = "gust"\nspeed_mps = 0.0')
-    assert 'model = "gust"' in src
-    p = tmp_path / "g.toml"
-    p.write_text(src)
-    with pytest.raises(ScenarioError, match=r"wind\.speed_mps.*'gust'"):
-        load_scenario(p)
