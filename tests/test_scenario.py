@@ -259,4 +259,3 @@ def test_impossible_clearance_names_the_clearance() -> None:
     with pytest.raises(ScenarioError) as e:
         prepare(s)
     assert "territory.random_obstacles.clearance_m = 10000.0" in str(e.value)
-
