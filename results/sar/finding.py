@@ -38,8 +38,22 @@ def _at(series: str, t_s: float, step_s: float = 1.0) -> float:
     return float(vals[min(round(t_s / step_s), len(vals) - 1)])
 
 
+def _pod_series(d: Path) -> dict[tuple[str, str], str]:
+    """(trial, mode) -> the 1 s POD samples of coverage_series.csv, space-separated."""
+    out: dict[tuple[str, str], list[str]] = {}
+    f = d / "coverage_series.csv"
+    if f.exists():
+        for r in csv.DictReader(f.open()):
+            if r.get("pod"):
+                out.setdefault((r["trial"], r["mode"]), []).append(r["pod"])
+    return {k: " ".join(v) for k, v in out.items()}
+
+
 def load(d: Path) -> tuple[str, dict[str, list[dict]]]:
     rows = [r for r in csv.DictReader((d / "trials.csv").open()) if r.get("status", "ok") == "ok"]
+    pods = _pod_series(d)
+    for r in rows:
+        r["pod_series"] = pods.get((r["trial"], r["mode"]), "")
     meta = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() else {}
     by: dict[str, list[dict]] = {}
     for r in rows:
@@ -80,7 +94,7 @@ def table(name: str, by: dict[str, list[dict]]) -> list[str]:
             pods.append(_ci(p, 100, ".0f") if np.isfinite(p).any() else "–")
         found = np.array([_f(r.get("targets_found")) for r in rows])
         total = np.array([_f(r.get("targets_total")) for r in rows])
-        left = np.array([_f(r.get("energy_left_wh")) / _f(r.get("battery_wh_total")) for r in rows])
+        left = np.array([_f(r.get("energy_left_wh")) / _f(r.get("battery_wh")) for r in rows])
         home = np.array([_f(r.get("drones_returned")) for r in rows])
         dep = np.array([_f(r.get("depleted_in_air")) for r in rows])
         ended = Counter(r.get("mission_end", "?") for r in rows)
@@ -131,6 +145,9 @@ def paired(name: str, by: dict[str, list[dict]]) -> list[str]:
 
 
 if __name__ == "__main__":
-    for d in sys.argv[1:]:
+    merged: dict[str, dict[str, list[dict]]] = {}
+    for d in sys.argv[1:]:  # folders of one scenario (other modes) are joined by trial
         name, by = load(Path(d))
+        merged.setdefault(name, {}).update(by)
+    for name, by in merged.items():
         print("\n".join(table(name, by) + paired(name, by)))
