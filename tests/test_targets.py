@@ -135,7 +135,6 @@ def test_inactive_drones_neither_detect_nor_sweep():
         3,
         np.array([20.0, 20.0]),
         1.0e4,
-        np.zeros((2, 2)),
         TargetSearch(
             np.array([[0.0, 0.0]]),
             DetectionLaw.DEFINITE,
@@ -148,7 +147,8 @@ def test_inactive_drones_neither_detect_nor_sweep():
     act = np.array([False, True])
     for k in range(4):
         pos = np.array([[0.0, 10.0 * k, 30.0], [500.0, 10.0 * k, 30.0]])
-        tally.record(k, float(k), Truth(pos, np.zeros((2, 3)), act))
+        step = np.full(2, 10.0 if k else 0.0)  # the track's distance since the last tick
+        tally.record(k, float(k), Truth(pos, np.zeros((2, 3)), act), step)
     # only drone 1 sweeps: 3 steps of 10 m × 40 m over 10⁴ m²; it never comes near the person
     assert tally.coverage_factor == pytest.approx(3 * 10 * 40 / 1.0e4)
     assert tally.pod is not None and tally.pod.tolist() == [0.0, 0.0, 0.0, 0.0]

@@ -210,7 +210,7 @@ class _Track:
         """The bookkeeping of mission ``m`` from its launch ``truth``, with its search tally."""
         mc = m.setup.scenario.mission
         start = truth.pos_m[:, :2]
-        search = SearchTally.for_mission(m.setup, m.seed, m.claimed, m.setup.start_pos_m)
+        search = SearchTally.for_mission(m.setup, m.seed, m.claimed)
         radius = m.setup.fleet.scan_radius_m
         return cls(mc.n_ticks, mc.trajectory_every, radius, m.truth_grid, start, search)
 
@@ -229,10 +229,11 @@ class _Track:
         # sqrt(dx² + dy²): the same sum np.linalg.norm(axis=1) reduces, at a third of the calls
         d_xy = truth.pos_m[:, :2] - self._prev_xy
         d_xy *= d_xy
-        self.dist += np.sqrt(d_xy[:, 0] + d_xy[:, 1])
+        step_m = np.sqrt(d_xy[:, 0] + d_xy[:, 1])
+        self.dist += step_m
         self._prev_xy = truth.pos_m[:, :2].copy()
         if self.search is not None:  # people are found where the drones truly are
-            self.search.record(k, t, truth)
+            self.search.record(k, t, truth, step_m)
 
     @property
     def true_coverage(self) -> NDArray[np.float64]:

@@ -252,8 +252,6 @@ class SearchTally:
         (n,) footprint radii, metres; a drone sweeps a strip 2 r wide.
     free_area_m2
         The free area C is relative to, m² (the grid's free cells × cell²).
-    start_xy_m
-        (n, 2) true start positions, metres.
     targets
         The people, or None.
     """
@@ -263,7 +261,6 @@ class SearchTally:
         n_ticks: int,
         radius_m: NDArray[np.float64],
         free_area_m2: float,
-        start_xy_m: NDArray[np.float64],
         targets: TargetSearch | None = None,
     ) -> None:
         self.width_m = 2.0 * np.asarray(radius_m, dtype=np.float64)
@@ -272,13 +269,10 @@ class SearchTally:
         self.swept_m2 = 0.0
         self.pod = np.zeros(n_ticks + 1) if targets is not None else None
         self.c_series = np.zeros(n_ticks + 1)  #: C at each tick (in the series with people)
-        self._prev_xy = np.array(start_xy_m, dtype=np.float64)[:, :2]
         self._prev_active: NDArray[np.bool_] | None = None
 
     @classmethod
-    def for_mission(
-        cls, setup: MissionSetup, seed: int, grid: CoverageGrid, start_xy_m: NDArray[np.float64]
-    ) -> SearchTally:
+    def for_mission(cls, setup: MissionSetup, seed: int, grid: CoverageGrid) -> SearchTally:
         """The tally of a mission of ``setup`` under trial ``seed`` (its people, if any).
 
         C is relative to the grid's free area (free cells × cell²), the denominator of φ.
@@ -286,21 +280,25 @@ class SearchTally:
         n_ticks = setup.scenario.mission.n_ticks
         free_m2 = grid.n_free * grid.cell_size_m**2
         targets = make_target_search(setup, seed)
-        return cls(n_ticks, setup.fleet.scan_radius_m, free_m2, start_xy_m, targets)
+        return cls(n_ticks, setup.fleet.scan_radius_m, free_m2, targets)
 
-    def record(self, k: int, t_s: float, truth: Truth) -> None:
-        """Tick ``k`` at ``t_s``: add the strip swept since the last tick, then scan for people."""
-        xy = truth.pos_m[:, :2]
+    def record(self, k: int, t_s: float, truth: Truth, step_m: NDArray[np.float64]) -> None:
+        """Tick ``k`` at ``t_s``: add the strip swept since the last tick, then scan for people.
+
+        ``step_m`` (n,) is each drone's true distance since the last tick, m (the mission's
+        track measures it once for both).
+        """
         act = np.asarray(truth.active, dtype=bool)
         if self._prev_active is not None:
             moving = act & self._prev_active  # active at both ends of the step
-            step = np.hypot(xy[:, 0] - self._prev_xy[:, 0], xy[:, 1] - self._prev_xy[:, 1])
-            self.swept_m2 += float(np.sum(step[moving] * self.width_m[moving]))
-        self._prev_xy = np.array(xy, dtype=np.float64)
+            if moving.all():
+                self.swept_m2 += float(step_m @ self.width_m)
+            else:
+                self.swept_m2 += float(step_m[moving] @ self.width_m[moving])
         self._prev_active = act.copy()
         self.c_series[k] = self.swept_m2 / self.free_area_m2
         if self.targets is not None and self.pod is not None:
-            self.targets.scan(t_s, xy, act)
+            self.targets.scan(t_s, truth.pos_m[:, :2], act)
             self.pod[k] = self.targets.n_found / max(self.targets.total, 1)
 
     def truncate(self, k: int) -> None:
