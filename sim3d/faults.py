@@ -17,8 +17,13 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from chaoswarm.core.config import DroneLoss, FaultConfig, GnssDropout, LinkBlackout
-from chaoswarm.core.errors import ScenarioError, SimulationFailure
+from chaoswarm.core.config import (
+    DroneLoss,
+    FaultConfig,
+    GnssDropout,
+    check_fault_drones,
+)
+from chaoswarm.core.errors import SimulationFailure
 from chaoswarm.core.plant import Event
 
 from .gnss import GnssReceiver
@@ -60,9 +65,8 @@ class FaultSchedule:
         self.steps: dict[int, list[int]] = {}  #: physics step → drones lost there
         #: timed events of the faults, by time (moved to the log when their time comes)
         self.pending: list[Event] = []
-        for i, f in enumerate(faults):
-            if not isinstance(f, LinkBlackout) and f.drone >= n:
-                raise ScenarioError(f"faults[{i}].drone", f.drone, f"a drone index in 0..{n - 1}")
+        check_fault_drones(faults, n)
+        for f in faults:
             if isinstance(f, DroneLoss):
                 self.steps.setdefault(step_at(f.at_s, physics_hz), []).append(int(f.drone))
             elif isinstance(f, GnssDropout):

@@ -347,7 +347,7 @@ def test_link_blackout_and_gnss_dropout_silence_reports_in_their_window() -> Non
 def test_a_fault_naming_a_missing_drone_is_refused() -> None:
     from chaoswarm.core.config import DroneLoss
 
-    with pytest.raises(ScenarioError, match=r"faults\.drone"):
+    with pytest.raises(ScenarioError, match=r"faults\[0\]\.drone.*0\.\.2"):
         _faulty([DroneLoss(drone=3, at_s=1.0)])
 
 

@@ -9,6 +9,7 @@ dataclasses. They live in ``core`` because both the scenario schema and the phys
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -204,6 +205,16 @@ class LinkBlackout:
 
 #: One ``[[faults]]`` table: one type per kind.
 FaultConfig = DroneLoss | GnssDropout | LinkBlackout
+
+
+def check_fault_drones(faults: Sequence[FaultConfig], n: int) -> None:
+    """Refuse a fault that names a drone of a fleet of ``n`` that does not exist."""
+    for i, f in enumerate(faults):
+        drone = getattr(f, "drone", None)  # a link blackout names no drone
+        if drone is not None and drone >= n:
+            raise ScenarioError(f"faults[{i}].drone", drone, f"a drone index in 0..{n - 1}")
+
+
 #: The type each ``kind`` builds.
 FAULT_TYPES: dict[FaultKind, type[DroneLoss] | type[GnssDropout] | type[LinkBlackout]] = {
     FaultKind.DRONE_LOSS: DroneLoss,

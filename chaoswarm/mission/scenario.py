@@ -42,6 +42,7 @@ from chaoswarm.core.config import (
     _finite,
     _nonneg,
     _positive,
+    check_fault_drones,
 )
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.files import read_toml
@@ -805,10 +806,8 @@ def _check_faults(scenario: Scenario) -> None:
     faults = scenario.faults
     n = scenario.n_drones
     end = scenario.mission.duration_s
+    check_fault_drones(faults, n)
     for i, f in enumerate(faults):
-        drone = getattr(f, "drone", None)
-        if drone is not None and drone >= n:
-            raise ScenarioError(f"faults[{i}].drone", drone, f"a drone index in 0..{n - 1}")
         # A fault that starts at or after the end would be accepted and never happen.
         for k in ("at_s", "from_s"):
             t = getattr(f, k, None)

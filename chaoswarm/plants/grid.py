@@ -49,7 +49,13 @@ from numpy.typing import NDArray
 
 from chaoswarm.algorithm.territory import Territory
 from chaoswarm.core.angles import wrap_angle
-from chaoswarm.core.config import DroneLoss, FaultConfig, GnssDropout, LinkBlackout
+from chaoswarm.core.config import (
+    DroneLoss,
+    FaultConfig,
+    GnssDropout,
+    LinkBlackout,
+    check_fault_drones,
+)
 from chaoswarm.core.errors import ScenarioError, SimulationFailure
 from chaoswarm.core.fleet import Fleet
 from chaoswarm.core.plant import DESCENT, Commands, Event, Observation, PlantSpec, Truth
@@ -457,10 +463,9 @@ class GridFaults:
         self._loss: list[tuple[float, int]] = []  #: (at_s, drone), in time order
         self._gaps: list[tuple[float, float, int | None]] = []  #: (from_s, to_s, drone or all)
         self._events: list[Event] = []
+        check_fault_drones(faults, n)
         for f in faults:
-            drone = getattr(f, "drone", None)
-            if drone is not None and drone >= n:
-                raise ScenarioError("faults.drone", drone, f"a drone index in [0, {n - 1}]")
+            drone = getattr(f, "drone", None)  # None: a link blackout silences every drone
             if isinstance(f, DroneLoss):
                 self._loss.append((float(f.at_s), int(f.drone)))
             elif isinstance(f, GnssDropout | LinkBlackout):
