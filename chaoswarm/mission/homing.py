@@ -76,6 +76,7 @@ class ReturnLeg:
     ground_speed_mps: NDArray[np.float64]  #: commanded ground speed home (0: cannot make it)
     airspeed_mps: NDArray[np.float64]  #: air speed flown at that ground speed
     energy_wh: NDArray[np.float64]  #: energy to fly home and land, margin included, Wh
+    power_w: NDArray[np.float64]  #: electrical power at that air speed, W
 
 
 class HomeEnergy:
@@ -139,6 +140,14 @@ class HomeEnergy:
         self.bound_w = self._power.bound_w  #: (n,) upper bound of the power at any speed, W
         self.margin = float(margin)
         self.descent = descent
+        n = len(models)
+        self._no_wind = np.zeros((n, 2))
+        # Calm air: the wind triangle gives g = V_a exactly (sqrt(V_a²) = V_a in IEEE
+        # arithmetic), so g, the approach and the descent times are constants per height.
+        self._calm_g = np.minimum(
+            ground_speed_mps(self.airspeed_mps, np.zeros(n), self._no_wind), self.max_speed_mps
+        )
+        self._calm_fixed_s: dict[float, NDArray[np.float64]] = {}
 
     def power_w(self, airspeed_mps: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n,) electrical power at ``airspeed_mps`` (n,), W."""
@@ -148,22 +157,37 @@ class HomeEnergy:
         self,
         distance_m: NDArray[np.float64],
         track_rad: NDArray[np.float64],
-        wind_mps: NDArray[np.float64],
+        wind_mps: NDArray[np.float64] | None,
         height_m: float,
     ) -> ReturnLeg:
-        """The flight home of each drone: (n,) distance and track home, (n, 2) wind, height."""
-        g = np.minimum(ground_speed_mps(self.airspeed_mps, track_rad, wind_mps), self.max_speed_mps)
+        """The flight home of each drone: (n,) distance and track home, (n, 2) wind (None:
+        no estimate, calm), height."""
+        calm = wind_mps is None
+        if calm:  # no wind estimate: g = V_a along any track (the triangle's exact value)
+            wind_mps = self._no_wind
+            g = self._calm_g
+        else:
+            g = ground_speed_mps(self.airspeed_mps, track_rad, wind_mps)
+            g = np.minimum(g, self.max_speed_mps)
         air = np.hypot(
             g * np.cos(track_rad) - wind_mps[:, 0], g * np.sin(track_rad) - wind_mps[:, 1]
         )
         with np.errstate(divide="ignore", invalid="ignore"):
             t_cruise = np.where(distance_m > 0.0, distance_m / g, 0.0)  # inf: cannot make it
-        t_down = self.descent.time_to_ground_s(np.full(distance_m.shape, float(height_m)))
-        tau, a = self.approach_tau_s, self.approach_decel_mps2
-        v_exp = np.minimum(g, 2.0 * a * tau)  # where sqrt(2 a d) meets d / τ
-        t_approach = g / (2.0 * a) + tau * np.log(np.maximum(v_exp * tau / self.land_radius_m, 1.0))
-        joules = self.power_w(air) * (t_cruise + self.turn_s) + self.hover_w * (t_approach + t_down)
-        return ReturnLeg(g, air, (1.0 + self.margin) * joules / 3600.0)
+        fixed_s = self._calm_fixed_s.get(float(height_m)) if calm else None
+        if fixed_s is None:
+            t_down = self.descent.time_to_ground_s(np.full(distance_m.shape, float(height_m)))
+            tau, a = self.approach_tau_s, self.approach_decel_mps2
+            v_exp = np.minimum(g, 2.0 * a * tau)  # where sqrt(2 a d) meets d / τ
+            t_approach = g / (2.0 * a) + tau * np.log(
+                np.maximum(v_exp * tau / self.land_radius_m, 1.0)
+            )
+            fixed_s = t_approach + t_down
+            if calm:  # the same every check: g and the height do not change
+                self._calm_fixed_s[float(height_m)] = fixed_s
+        p_w = self.power_w(air)
+        joules = p_w * (t_cruise + self.turn_s) + self.hover_w * fixed_s
+        return ReturnLeg(g, air, (1.0 + self.margin) * joules / 3600.0, p_w)
 
 
 _NEIGHBOURS = np.array(
@@ -438,12 +462,7 @@ class Homing:
         self._recount()
         e = self.energy
         with np.errstate(divide="ignore", invalid="ignore"):
-            away = (
-                (1.0 + e.margin)
-                * e.power_w(leg.airspeed_mps)
-                * e.max_speed_mps
-                / leg.ground_speed_mps
-            )
+            away = (1.0 + e.margin) * leg.power_w * e.max_speed_mps / leg.ground_speed_mps
             rate_whps = (e.bound_w + away) / 3600.0
             last = np.where(phase == SEARCHING, 0.5 * slack / rate_whps, np.inf)
         gap = float(np.min(last, initial=CHECK_MAX_GAP_S))
@@ -458,9 +477,9 @@ class Homing:
         return self._route[1], self._route[2]
 
     @staticmethod
-    def _wind(obs: Observation) -> NDArray[np.float64]:
+    def _wind(obs: Observation) -> NDArray[np.float64] | None:
         w = obs.wind_est_mps
-        return np.zeros((obs.pos_m.shape[0], 2)) if w is None else np.asarray(w, dtype=np.float64)
+        return None if w is None else np.asarray(w, dtype=np.float64)
 
     # -- at the end ----------------------------------------------------------------------
     def drain_events(self) -> list[Event]:

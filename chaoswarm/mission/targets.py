@@ -266,10 +266,14 @@ class SearchTally:
         self.width_m = 2.0 * np.asarray(radius_m, dtype=np.float64)
         self.free_area_m2 = float(free_area_m2)
         self.targets = targets
-        self.swept_m2 = 0.0
+        n = self.width_m.shape[0]
+        #: (n,) distance each drone flew while active at both ends of a tick, m
+        self.swept_path_m = np.zeros(n)
         self.pod = np.zeros(n_ticks + 1) if targets is not None else None
-        self.c_series = np.zeros(n_ticks + 1)  #: C at each tick (in the series with people)
+        #: C at each tick, kept only with people (the series it belongs to)
+        self.c_series = np.zeros(n_ticks + 1) if targets is not None else None
         self._prev_active: NDArray[np.bool_] | None = None
+        self._prev_all = False  # every drone active at the last tick
 
     @classmethod
     def for_mission(cls, setup: MissionSetup, seed: int, grid: CoverageGrid) -> SearchTally:
@@ -289,28 +293,30 @@ class SearchTally:
         track measures it once for both).
         """
         act = np.asarray(truth.active, dtype=bool)
+        all_now = np.count_nonzero(act) == act.size
         if self._prev_active is not None:
-            moving = act & self._prev_active  # active at both ends of the step
-            if moving.all():
-                self.swept_m2 += float(step_m @ self.width_m)
-            else:
-                self.swept_m2 += float(step_m[moving] @ self.width_m[moving])
+            if all_now and self._prev_all:  # the usual tick: every drone sweeps
+                self.swept_path_m += step_m
+            else:  # only the drones active at both ends of the step
+                self.swept_path_m += np.where(act & self._prev_active, step_m, 0.0)
         self._prev_active = act.copy()
-        self.c_series[k] = self.swept_m2 / self.free_area_m2
-        if self.targets is not None and self.pod is not None:
+        self._prev_all = all_now
+        if self.targets is not None and self.pod is not None and self.c_series is not None:
+            self.c_series[k] = self.coverage_factor
             self.targets.scan(t_s, truth.pos_m[:, :2], act)
             self.pod[k] = self.targets.n_found / max(self.targets.total, 1)
 
     def truncate(self, k: int) -> None:
         """End the per-tick series at tick ``k`` (the mission ended there)."""
-        self.c_series = self.c_series[: k + 1]
+        if self.c_series is not None:
+            self.c_series = self.c_series[: k + 1]
         if self.pod is not None:
             self.pod = self.pod[: k + 1]
 
     @property
     def coverage_factor(self) -> float:
         """C = Σ_i (distance flown while active) × 2 r_i / free area (overlaps count: C may exceed 1)."""
-        return self.swept_m2 / self.free_area_m2
+        return float(self.swept_path_m @ self.width_m) / self.free_area_m2
 
     def metrics(
         self, times_s: NDArray[np.float64], true_coverage: NDArray[np.float64]
@@ -334,7 +340,7 @@ class SearchTally:
     def series(self) -> dict[str, NDArray[np.float64]]:
         """With people, ``pod`` (found fraction) and ``coverage_factor`` (C) at each tick,
         each (n_ticks + 1,); empty without (result.json of such missions is unchanged)."""
-        if self.pod is None:
+        if self.pod is None or self.c_series is None:
             return {}
         return {"pod": self.pod, "coverage_factor": self.c_series}
 
