@@ -654,6 +654,59 @@ def test_largest_cluster_equals_label_clusters(ny, nx, p, seed):
     np.testing.assert_allclose(got.centroid_m, ref.centroids_m[big - 1], rtol=0, atol=1e-9)
 
 
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), p_block=st.floats(0.0, 0.3))
+def test_area_vector_reuse_equals_a_fresh_labelling(seed, p_block):
+    """The reused labelling (largest cluster untouched since the last update) gives the φ,
+    target and redirect cell a fresh labelling gives, while cells are scanned in blocks that
+    sometimes hit the largest cluster and sometimes only others (splitting them)."""
+    from chaoswarm.algorithm.engine.area import AreaVector
+
+    rng = np.random.default_rng(seed)
+    grid = square_grid(side_m=100.0, cell_m=5.0)  # 20 × 20 cells
+    visits = grid.visits.reshape(-1)
+    visits[rng.random(visits.size) < p_block] = 1  # scattered scanned cells: many clusters
+    kept = AreaVector(grid)
+    pos = np.array([[10.0, 10.0], [60.0, 80.0]])
+    active = np.ones(2, dtype=bool)
+    for _ in range(30):
+        kept.update(pos, active)
+        fresh = AreaVector(grid)
+        fresh.update(pos, active)
+        assert kept.phi == fresh.phi
+        np.testing.assert_array_equal(kept.target_m, fresh.target_m)
+        r_kept, r_fresh = kept.redirect_target(), fresh.redirect_target()
+        np.testing.assert_array_equal(r_kept, r_fresh)
+        if kept.phi is None:
+            break
+        # Scan a 2 × 2 block: half the time inside the largest cluster, else anywhere.
+        cells = kept._cells if rng.random() < 0.5 and kept._cells is not None else None
+        c = int(rng.choice(cells)) if cells is not None else int(rng.integers(visits.size))
+        iy, ix = divmod(c, grid.nx)
+        grid.visits[iy : iy + 2, ix : ix + 2] += 1
+
+
+def test_area_vector_relabels_only_when_the_largest_cluster_is_hit():
+    """A scanned column splits 20 × 20 cells into 10 columns (left, L) and 9 (right): a scan
+    on the right keeps L's labelling, a scan on the left relabels (L shrinks by one cell)."""
+    from chaoswarm.algorithm.engine.area import AreaVector
+
+    grid = square_grid(side_m=100.0, cell_m=5.0)
+    grid.visits[:, 10] = 1
+    av = AreaVector(grid)
+    pos, active = np.array([[50.0, 50.0], [50.0, 50.0]]), np.ones(2, dtype=bool)
+    av.update(pos, active)
+    cells = av._cells
+    assert cells.size == 200 and av._clusters.size_cells == 200
+    np.testing.assert_allclose(av.target_m, [25.0, 50.0])  # centre of columns 0-9
+    grid.visits[5, 15] = 1  # the right cluster only
+    av.update(pos, active)
+    assert av._cells is cells
+    grid.visits[0, 0] = 1  # a corner of L
+    av.update(pos, active)
+    assert av._cells is not cells and av._clusters.size_cells == 199
+
+
 def test_safe_distance_inflation_widens_separation():
     pos = np.array([[200.0, 200.0], [218.0, 200.0]])  # 18 m: outside 15 m, inside 15 + 5
     seps = []

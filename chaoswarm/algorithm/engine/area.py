@@ -82,12 +82,23 @@ class AreaVector:
         #: (2,) centroid of the largest unscanned cluster at the last update, metres
         self.target_m: NDArray[np.float64] | None = None
         self._clusters: LargestCluster | None = None
+        #: flat cells of the last update's largest cluster (the reuse test of :meth:`update`)
+        self._cells: NDArray[np.intp] | None = None
 
     def update(self, pos_m: NDArray[np.float64], active: NDArray[np.bool_]) -> None:
-        """Re-aim φ from the active drones' centroid (pos (n, 2), metres) at the largest unscanned cluster."""
+        """Re-aim φ from the active drones' centroid (pos (n, 2), metres) at the largest unscanned cluster.
+
+        Cells only ever leave the unscanned mask, so while every cell of the last largest
+        cluster L is still unscanned, L is still a whole cluster, no other can have grown
+        past it or reached its size ahead of it in label order, and its size and centroid
+        are unchanged: the labelling is reused (docs/architecture.md, "Speed").
+        """
         g = self.grid
-        cl = largest_cluster(g.unscanned, g.origin_m, g.cell_size_m)
-        self._clusters = cl
+        cl, cells = self._clusters, self._cells
+        if cl is None or cells is None or np.count_nonzero(g.visits.reshape(-1).take(cells)):
+            cl = largest_cluster(g.unscanned, g.origin_m, g.cell_size_m)
+            self._clusters = cl
+            self._cells = None if cl is None else np.flatnonzero(cl.labels.reshape(-1) == cl.label)
         if cl is None:
             self.phi = None
             self.target_m = None
@@ -116,6 +127,7 @@ class AreaVector:
             if cl is None or attempt == 1:
                 cl = largest_cluster(unsc, g.origin_m, g.cell_size_m)
                 self._clusters = cl
+                self._cells = None  # L is relabelled at the next update
             if cl is None:
                 continue
             idx = np.flatnonzero((cl.labels == cl.label).reshape(-1) & unsc.reshape(-1))
