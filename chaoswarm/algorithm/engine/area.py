@@ -91,7 +91,7 @@ class AreaVector:
         Cells only ever leave the unscanned mask, so while every cell of the last largest
         cluster L is still unscanned, L is still a whole cluster, no other can have grown
         past it or reached its size ahead of it in label order, and its size and centroid
-        are unchanged: the labelling is reused (docs/architecture.md, "Speed").
+        are unchanged: the labelling is reused (the same result, without the label pass).
         """
         g = self.grid
         cl, cells = self._clusters, self._cells
