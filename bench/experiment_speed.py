@@ -88,15 +88,18 @@ def _stable(summary: dict) -> str:
     return json.dumps(s, sort_keys=True, default=str)
 
 
-def timed(label: str, **kw) -> tuple[float, str, float]:
+def timed(label: str, *, scenario: str, trials: int, **execution) -> tuple[float, str, float]:
+    from chaoswarm.evaluation.executor import Execution
     from chaoswarm.evaluation.experiment import run_experiment
     from chaoswarm.mission.scenario import load_scenario
 
-    scenario = load_scenario(kw.pop("scenario"))
+    sc = load_scenario(scenario)
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix=f"exp_{label}_") as d:
         t0 = time.perf_counter()
-        rep = run_experiment(scenario, out_dir=Path(d), plots=False, **kw)
+        rep = run_experiment(
+            sc, trials=trials, out_dir=Path(d), plots=False, execution=Execution(**execution)
+        )
         dt = time.perf_counter() - t0
     return dt, _stable(rep.to_json()), load
 

@@ -33,6 +33,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
+    from chaoswarm.evaluation.executor import Execution
     from chaoswarm.evaluation.experiment import run_trial
     from chaoswarm.evaluation.sweep import build_points, load_sweep, run_sweep, sweep_tasks
 
@@ -61,7 +62,7 @@ def main() -> None:
         alone = (time.perf_counter() - t0) / len(sample)
         load_before = os.getloadavg()
         t0 = time.perf_counter()
-        res = run_sweep(spec, out_dir=tmp / "out", jobs=args.jobs, plots=False)
+        res = run_sweep(spec, out_dir=tmp / "out", execution=Execution(jobs=args.jobs), plots=False)
         wall = time.perf_counter() - t0
         j = res.to_json()
     per_run = wall * args.jobs / j["runs"]

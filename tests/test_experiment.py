@@ -15,6 +15,7 @@ import pytest
 import chaoswarm.evaluation.experiment as ex
 from chaoswarm.app.cli import main
 from chaoswarm.core.errors import ChaoswarmError
+from chaoswarm.evaluation.executor import Execution
 from chaoswarm.mission.scenario import Mode, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,7 +94,9 @@ def test_failed_trial_recorded_others_complete(
 
     monkeypatch.setattr(mission, "run_mission", flaky)
     s = load_scenario(_small(tmp_path))
-    rep = ex.run_experiment(s, trials=3, out_dir=tmp_path / "e", jobs=1, plots=False)
+    rep = ex.run_experiment(
+        s, trials=3, out_dir=tmp_path / "e", execution=Execution(jobs=1), plots=False
+    )
     assert rep.anomalies["failed"] == 1
     assert rep.anomalies["failed_runs"][0]["trial"] == 1
     assert "simulated crash" in rep.anomalies["failed_runs"][0]["error"]
@@ -186,12 +189,18 @@ def test_resume_after_kill_gives_identical_table(tmp_path: Path) -> None:
 def test_dask_equals_local(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     s = load_scenario(_small(tmp_path, duration=3.0))
-    local = ex.run_experiment(s, trials=2, out_dir=tmp_path / "local", jobs=1, plots=False)
+    local = ex.run_experiment(
+        s, trials=2, out_dir=tmp_path / "local", execution=Execution(jobs=1), plots=False
+    )
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
     ) as cluster:
         dask = ex.run_experiment(
-            s, trials=2, out_dir=tmp_path / "dask", scheduler=cluster.scheduler_address, plots=False
+            s,
+            trials=2,
+            out_dir=tmp_path / "dask",
+            execution=Execution(scheduler=cluster.scheduler_address),
+            plots=False,
         )
     assert (tmp_path / "local" / "trials.csv").read_bytes() == (
         tmp_path / "dask" / "trials.csv"
@@ -206,7 +215,7 @@ def test_three_modes_get_kruskal_and_holm(tmp_path: Path) -> None:
         trials=3,
         modes=(Mode.ADAPTIVE, Mode.FIXED, Mode.RANDOM),
         out_dir=tmp_path / "e3",
-        jobs=1,
+        execution=Execution(jobs=1),
         plots=False,
     )
     cov = rep.comparison["metrics"]["coverage"]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from chaoswarm.app.cli import main
+from chaoswarm.evaluation.executor import Execution
 from chaoswarm.evaluation.ga import GaConfig, Gene, fitness, optimize_recipe
 from chaoswarm.mission.scenario import load_scenario
 
@@ -39,15 +40,15 @@ def test_eq5_by_hand() -> None:
 def test_ga_bounds_monotone_and_reproducible(tmp_path: Path) -> None:
     s = load_scenario(_scen(tmp_path))
     cfg = GaConfig(population=6, generations=5)
-    a = optimize_recipe(s, cfg, store_dir=tmp_path / "a", jobs=1)
-    b = optimize_recipe(s, cfg, store_dir=tmp_path / "b", jobs=1)
+    a = optimize_recipe(s, cfg, store_dir=tmp_path / "a", execution=Execution(jobs=1))
+    b = optimize_recipe(s, cfg, store_dir=tmp_path / "b", execution=Execution(jobs=1))
     assert a.to_json() == b.to_json()
     best = [h["best_so_far"] for h in a.history]
     assert all(x >= y for x, y in itertools.pairwise(best))
     for g in a.best:
         assert 30.0 <= g.scan_width_m <= 50.0 and 5.0 <= g.cruise_speed_mps <= 15.0
     # Resuming the same store re-evaluates nothing and gives the same answer.
-    again = optimize_recipe(s, cfg, store_dir=tmp_path / "a", jobs=1)
+    again = optimize_recipe(s, cfg, store_dir=tmp_path / "a", execution=Execution(jobs=1))
     assert again.to_json() == a.to_json()
 
 
@@ -55,7 +56,10 @@ def test_ga_moves_toward_the_analytic_optimum(tmp_path: Path) -> None:
     # Eq. (5) alone is minimal at w_s = 50 (top of range) and v = v_min: the GA should head there.
     s = load_scenario(_scen(tmp_path))
     r = optimize_recipe(
-        s, GaConfig(population=10, generations=12), store_dir=tmp_path / "opt", jobs=1
+        s,
+        GaConfig(population=10, generations=12),
+        store_dir=tmp_path / "opt",
+        execution=Execution(jobs=1),
     )
     g = r.best[0]
     assert g.scan_width_m > 44.0

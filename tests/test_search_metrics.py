@@ -12,6 +12,7 @@ import pytest
 
 import chaoswarm.evaluation.experiment as ex
 import chaoswarm.evaluation.sweep as sw
+from chaoswarm.evaluation.executor import Execution
 from chaoswarm.mission.scenario import Mode, load_scenario
 
 SQUARE = """
@@ -74,7 +75,12 @@ def test_experiment_aggregates_search_metrics(tmp_path: Path):
     sc = load_scenario(_scenario(tmp_path))
     out = tmp_path / "exp"
     rep = ex.run_experiment(
-        sc, trials=3, modes=(Mode.LAWNMOWER, Mode.RANDOM), out_dir=out, jobs=1, plots=True
+        sc,
+        trials=3,
+        modes=(Mode.LAWNMOWER, Mode.RANDOM),
+        out_dir=out,
+        execution=Execution(jobs=1),
+        plots=True,
     )
     rows = _csv(out / "trials.csv")
     for r in rows:
@@ -122,7 +128,7 @@ def test_sweep_summarises_search_metrics_with_and_without_people(tmp_path: Path)
         '[grid]\n"targets.count" = [0, 200]\n'
     )
     spec = sw.load_sweep(spec_p)
-    res = sw.run_sweep(spec, out_dir=tmp_path / "o", jobs=1, plots=True)
+    res = sw.run_sweep(spec, out_dir=tmp_path / "o", execution=Execution(jobs=1), plots=True)
     runs = _csv(tmp_path / "o" / "runs.csv")
     assert {r["pod"] for r in runs if r["targets.count"] == "0"} == {""}
     assert all(r["pod"] != "" for r in runs if r["targets.count"] == "200")

@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 import chaoswarm.evaluation.sweep as sw
 from chaoswarm.app.cli import main
 from chaoswarm.core.rng import trial_seed
+from chaoswarm.evaluation.executor import Execution
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -132,12 +133,12 @@ def test_nested_grid_tables_are_dotted_paths(tmp_path: Path) -> None:
 def test_more_trials_resume_the_same_store(tmp_path: Path) -> None:
     """trials is outside the fingerprint: raising it reuses the finished runs."""
     spec = sw.load_sweep(_sweep(tmp_path, '"link.loss" = [0.0, 0.2]', trials=1, duration=3.0))
-    first = sw.run_sweep(spec, out_dir=tmp_path / "o", jobs=1, plots=False)
+    first = sw.run_sweep(spec, out_dir=tmp_path / "o", execution=Execution(jobs=1), plots=False)
     assert first.run["n_run"] == 4
     more = sw.run_sweep(
         dataclasses.replace(spec, trials=2),
         out_dir=tmp_path / "o",
-        jobs=1,
+        execution=Execution(jobs=1),
         plots=False,
     )
     assert (more.run["n_skipped"], more.run["n_run"], more.runs) == (4, 4, 8)
@@ -219,7 +220,7 @@ def test_failing_run_is_recorded_and_the_sweep_goes_on(
 
     monkeypatch.setattr(mission, "run_mission", flaky)
     spec = sw.load_sweep(_sweep(tmp_path, '"link.loss" = [0.0, 0.2]', trials=2, duration=3.0))
-    res = sw.run_sweep(spec, out_dir=tmp_path / "o", jobs=1, plots=False)
+    res = sw.run_sweep(spec, out_dir=tmp_path / "o", execution=Execution(jobs=1), plots=False)
     assert (res.runs, res.failed) == (8, 1)
     rows = _read_csv(tmp_path / "o" / "runs.csv")
     bad = [r for r in rows if r["status"] == "failed"]
@@ -268,12 +269,15 @@ def test_resume_after_sigkill_gives_identical_runs_csv(tmp_path: Path) -> None:
 def test_dask_gives_the_same_rows_as_the_local_pool(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     spec = sw.load_sweep(_sweep(tmp_path, '"gnss.sigma_m" = [0.0, 5.0]', trials=1, duration=3.0))
-    local = sw.run_sweep(spec, out_dir=tmp_path / "local", jobs=1, plots=False)
+    local = sw.run_sweep(spec, out_dir=tmp_path / "local", execution=Execution(jobs=1), plots=False)
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
     ) as cluster:
         dask = sw.run_sweep(
-            spec, out_dir=tmp_path / "dask", scheduler=cluster.scheduler_address, plots=False
+            spec,
+            out_dir=tmp_path / "dask",
+            execution=Execution(scheduler=cluster.scheduler_address),
+            plots=False,
         )
     assert dask.run["executor"] == "dask"
     for f in ("runs.csv", "summary.csv"):

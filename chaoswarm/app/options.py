@@ -14,7 +14,7 @@ from enum import Enum
 from typing import Any, TypeVar
 
 from chaoswarm.core.errors import ScenarioError
-from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S, parse_scheduler
+from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S, Execution, parse_scheduler
 
 E = TypeVar("E", bound=Enum)
 
@@ -111,12 +111,17 @@ def add_executor_options(p: argparse.ArgumentParser) -> None:
 
 
 def executor_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    """The executor options of ``args`` as keyword arguments of the evaluation functions."""
+    """The executor options of ``args`` as keyword arguments (the tuner takes them so)."""
     return {
         "jobs": args.jobs,
         "scheduler": args.scheduler,
         "scheduler_timeout_s": args.scheduler_timeout_s,
     }
+
+
+def execution_of(args: argparse.Namespace) -> Execution:
+    """The executor options of ``args``, with a progress bar as :func:`show_progress` says."""
+    return Execution(**executor_kwargs(args), progress=show_progress(args))
 
 
 def show_progress(args: argparse.Namespace) -> bool:

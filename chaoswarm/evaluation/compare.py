@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from chaoswarm.core.errors import ScenarioError
-from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
+from chaoswarm.evaluation.executor import DEFAULT_EXECUTION, Execution
 from chaoswarm.evaluation.experiment import (
     METRICS,
     PHYSICS_METRICS,
@@ -131,10 +131,7 @@ def run_compare(
     trials: int,
     modes: tuple[Mode, ...] = (Mode.ADAPTIVE, Mode.FIXED),
     out_dir: Path,
-    jobs: int | None = None,
-    scheduler: str | None = None,
-    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
-    progress: bool = False,
+    execution: Execution = DEFAULT_EXECUTION,
     plots: bool = True,
     force: bool = False,
     energy_split_trials: int = 0,
@@ -146,14 +143,13 @@ def run_compare(
     mode) into its parts (:func:`energy_split`; five physics flights per trial, serial).
     """
     from chaoswarm.core.files import write_json_atomic, write_text_atomic
-    from chaoswarm.evaluation.executor import Execution, ResultStore, fingerprint_of
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of
     from chaoswarm.evaluation.experiment import write_outputs
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
     if len(set(modes)) != len(modes):
         raise ScenarioError("--modes", [m.value for m in modes], "distinct modes")
-    execution = Execution(jobs, scheduler, scheduler_timeout_s, progress)
     execution.preflight()
     validate_draws(scenario, trial_seeds(scenario, trials))
     store = ResultStore(

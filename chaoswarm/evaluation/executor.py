@@ -473,14 +473,16 @@ def run_tasks(
 class Execution:
     """Where and how an evaluation's tasks run: the execution settings of :func:`run_tasks`.
 
-    The experiment and the GA (and any other evaluation) take these four from the CLI
-    and hand them on unchanged; this keeps that hand-over in one place.
+    The experiment, compare, the sweep and the GA take one of these (the CLI builds it
+    from ``--jobs``, ``--scheduler``, ``--scheduler-timeout-s`` and the terminal) and hand
+    it on unchanged; this keeps that hand-over in one place. The default runs on every
+    local core without a progress bar.
     """
 
     jobs: int | None = None  #: local worker processes (see :func:`run_tasks`)
     scheduler: str | None = None  #: Dask scheduler address, or None for local workers
     scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S  #: s without a worker
-    progress: bool = True  #: tqdm bar on stderr
+    progress: bool = False  #: tqdm bar on stderr
 
     def preflight(self) -> None:
         """:func:`preflight` of these settings, before anything is written."""
@@ -504,6 +506,10 @@ class Execution:
             progress=self.progress,
             desc=desc,
         )
+
+
+#: Every local core, no progress bar: what the evaluation functions use when given nothing.
+DEFAULT_EXECUTION = Execution()
 
 
 def _bar(total: int, initial: int, desc: str, progress: bool) -> Any:

@@ -26,7 +26,7 @@ import numpy as np
 
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import trial_seed
-from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
+from chaoswarm.evaluation.executor import DEFAULT_EXECUTION, Execution
 from chaoswarm.mission.scenario import Mode, PlantKind, Scenario
 
 #: The per-trial metrics compared between modes (coverage metrics are fractions).
@@ -377,27 +377,24 @@ def run_experiment(
     modes: tuple[Mode, ...] = (Mode.ADAPTIVE, Mode.FIXED),
     out_dir: Path,
     plant: PlantKind | None = None,
-    jobs: int | None = None,
-    scheduler: str | None = None,
-    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
-    progress: bool = False,
+    execution: Execution = DEFAULT_EXECUTION,
     drop_anomalies: bool = False,
     plots: bool = True,
     force: bool = False,
 ) -> ExperimentReport:
     """Run (or resume) the experiment in ``out_dir``; write trials.csv, summary.json, report.md, plots.
 
-    Every trial's draw, ``jobs`` and ``scheduler`` are checked before anything is written.
+    ``execution`` says where the trials run (:class:`~chaoswarm.evaluation.executor.Execution`).
+    Every trial's draw and the execution settings are checked before anything is written.
     A folder holding a different shape (fewer trials, other modes) is refused unless
     ``force``; more trials of the same experiment resume it.
     """
-    from chaoswarm.evaluation.executor import Execution, ResultStore, fingerprint_of
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of
 
     if trials < 1:
         raise ScenarioError("--trials", trials, "an integer >= 1")
     if len(set(modes)) != len(modes):
         raise ScenarioError("--modes", [m.value for m in modes], "distinct modes")
-    execution = Execution(jobs, scheduler, scheduler_timeout_s, progress)
     execution.preflight()
     plant = plant or scenario.mission.plant
     validate_draws(scenario, trial_seeds(scenario, trials))

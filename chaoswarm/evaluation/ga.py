@@ -38,7 +38,7 @@ import numpy as np
 
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import Stream, rng_for
-from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
+from chaoswarm.evaluation.executor import DEFAULT_EXECUTION, Execution
 from chaoswarm.mission.scenario import FleetConfig, Mode, Scenario
 
 
@@ -215,20 +215,16 @@ def optimize_recipe(
     cfg: GaConfig = GaConfig(),
     *,
     store_dir: Path,
-    jobs: int | None = None,
-    scheduler: str | None = None,
-    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
-    progress: bool = False,
+    execution: Execution = DEFAULT_EXECUTION,
 ) -> GaResult:
     """Run the GA; every fitness evaluation is a resumable executor task in ``store_dir``.
 
-    ``jobs``, ``scheduler`` and the scenario's own draw are checked before ``store_dir``
-    is written.
+    ``execution`` (where the evaluations run) and the scenario's own draw are checked
+    before ``store_dir`` is written.
     """
-    from chaoswarm.evaluation.executor import Execution, ResultStore, fingerprint_of
+    from chaoswarm.evaluation.executor import ResultStore, fingerprint_of
     from chaoswarm.evaluation.experiment import validate_draws
 
-    execution = Execution(jobs, scheduler, scheduler_timeout_s, progress)
     execution.preflight()
     validate_draws(scenario, [scenario.seed])
     rng = rng_for(scenario.seed, Stream.GA)

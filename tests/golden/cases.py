@@ -52,9 +52,10 @@ def fly(case: Case) -> dict[str, Any]:
 
 def sweep_tables(out_dir: Path) -> dict[str, list[dict[str, str]]]:
     """runs.csv and summary.csv of the CI sweep, run serially into ``out_dir``."""
+    from chaoswarm.evaluation.executor import Execution
     from chaoswarm.evaluation.sweep import load_sweep, run_sweep
 
-    run_sweep(load_sweep(SWEEP), out_dir=out_dir, jobs=1, plots=False)
+    run_sweep(load_sweep(SWEEP), out_dir=out_dir, execution=Execution(jobs=1), plots=False)
     tables = {}
     for name in ("runs.csv", "summary.csv"):
         with open(out_dir / name, newline="", encoding="utf-8") as f:

@@ -14,12 +14,11 @@ from pathlib import Path
 from chaoswarm.app.options import (
     add_executor_options,
     enum_value,
-    executor_kwargs,
+    execution_of,
     finite_float,
     nonneg_int,
     parse_modes,
     pos_int,
-    show_progress,
 )
 from chaoswarm.app.outdir import check_default_parent, check_out, default_out, refuse_finished
 
@@ -74,11 +73,10 @@ def handle_experiment(args: argparse.Namespace) -> int:
         modes=modes,
         out_dir=out,
         plant=plant,
-        progress=show_progress(args),
+        execution=execution_of(args),
         drop_anomalies=args.drop_anomalies,
         plots=not args.no_plots,
         force=args.force,
-        **executor_kwargs(args),
     )
     if args.json:
         j = rep.to_json()
@@ -108,11 +106,10 @@ def handle_compare(args: argparse.Namespace) -> int:
         trials=args.trials,
         modes=modes,
         out_dir=out,
-        progress=show_progress(args),
+        execution=execution_of(args),
         plots=not args.no_plots,
         force=args.force,
         energy_split_trials=max(0, args.energy_split),
-        **executor_kwargs(args),
     )
     if args.json:
         print(json.dumps(rep.to_json()))
@@ -140,10 +137,9 @@ def handle_sweep(args: argparse.Namespace) -> int:
     res = run_sweep(
         spec,
         out_dir=out,
-        progress=show_progress(args),
+        execution=execution_of(args),
         plots=not args.no_plots,
         force=args.force,
-        **executor_kwargs(args),
     )
     if args.json:
         print(json.dumps(res.to_json(), allow_nan=False))
@@ -188,9 +184,7 @@ def handle_optimize(args: argparse.Namespace) -> int:
     )
     if not args.out:
         out = default_out(f"{scenario.name}-recipe")
-    result = optimize_recipe(
-        scenario, cfg, store_dir=out, progress=show_progress(args), **executor_kwargs(args)
-    )
+    result = optimize_recipe(scenario, cfg, store_dir=out, execution=execution_of(args))
     write_text_atomic(out / "best_fleet.toml", result.fleet_toml(scenario), overwrite=True)
     write_json_atomic(out / "best_recipe.json", result.to_json())
     fitness_plot(result.history, out)

@@ -10,7 +10,7 @@ from typing import Any
 
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import trial_seed
-from chaoswarm.evaluation.executor import DEFAULT_SCHEDULER_TIMEOUT_S
+from chaoswarm.evaluation.executor import DEFAULT_EXECUTION, Execution
 from chaoswarm.evaluation.experiment import METRICS, PHYSICS_METRICS, TrialTask, run_trial
 from chaoswarm.evaluation.sweep.report import render_findings, render_report
 from chaoswarm.evaluation.sweep.spec import (
@@ -107,10 +107,7 @@ def run_sweep(
     spec: SweepSpec,
     *,
     out_dir: Path,
-    jobs: int | None = None,
-    scheduler: str | None = None,
-    scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
-    progress: bool = False,
+    execution: Execution = DEFAULT_EXECUTION,
     plots: bool = True,
     force: bool = False,
 ) -> SweepResult:
@@ -122,17 +119,18 @@ def run_sweep(
         From :func:`load_sweep`.
     out_dir
         Result directory (created only once every point is valid).
-    jobs, scheduler, scheduler_timeout_s, progress
-        As :func:`chaoswarm.evaluation.executor.run_tasks`; checked before anything is written.
+    execution
+        Where the runs go (:class:`~chaoswarm.evaluation.executor.Execution`); checked
+        before anything is written.
     plots
         Write the heatmaps and degradation curves.
     force
         Replace a folder holding fewer trials or other modes (else refused).
     """
-    from chaoswarm.evaluation.executor import ResultStore, preflight, run_tasks
+    from chaoswarm.evaluation.executor import ResultStore
     from chaoswarm.evaluation.experiment import experiment_shape
 
-    preflight(jobs=jobs, scheduler=scheduler, timeout_s=scheduler_timeout_s)
+    execution.preflight()
     points = build_points(spec)
     validate_point_draws(spec, points)
     tasks = sweep_tasks(spec, points)
@@ -143,16 +141,7 @@ def run_sweep(
         shape=experiment_shape(spec.trials, spec.modes),
         force=force,
     )
-    run = run_tasks(
-        run_sweep_task,
-        tasks,
-        store=store,
-        jobs=jobs,
-        scheduler=scheduler,
-        scheduler_timeout_s=scheduler_timeout_s,
-        progress=progress,
-        desc=f"{spec.name} sweep",
-    )
+    run = execution.run(run_sweep_task, tasks, store, desc=f"{spec.name} sweep")
     rows = _with_task_fields(list(run.rows), tasks)
     modes = tuple(m.value for m in spec.modes)
     summary = summarise_sweep(rows, points, modes)
