@@ -41,7 +41,9 @@ Choices (also in docs/physics.md):
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import itertools
 import logging
 import math
 import numbers
@@ -216,6 +218,17 @@ class FlightTrace:
     power_w: NDArray[np.float64]  #: (m,) electric power
     phases: dict[str, float]  #: phase name -> start time, s
 
+    @classmethod
+    def zeros(cls, m: int, phases: dict[str, float]) -> FlightTrace:
+        """A log of ``m`` rows of zeros, to be filled row by row."""
+        z = lambda *shape: np.zeros((m, *shape))
+        return cls(z(), z(3), z(3), z(), z(), z(), phases)
+
+    def head(self, m: int) -> FlightTrace:
+        """The first ``m`` rows (views), the phases unchanged."""
+        arrays = [f.name for f in dataclasses.fields(self) if f.name != "phases"]
+        return dataclasses.replace(self, **{k: getattr(self, k)[:m] for k in arrays})
+
 
 @dataclass(frozen=True, slots=True)
 class FlightTestResult:
@@ -309,23 +322,24 @@ class _Schedule:
             v = 0.0
         return z, v
 
+    def phases(self) -> dict[str, float]:
+        """Phase name -> start time, s, in flight order (``end``: the end of the last)."""
+        return {name: getattr(self, name) for name in _PHASES}
+
+
+#: The phases in flight order: their start times are the first seven fields of _Schedule.
+_PHASES = ("hover", "alt_small", "alt_big", "vel_small", "vel_zero", "vel_big", "end")
+
 
 def _schedule(hover_s: float, v_max: float) -> _Schedule:
-    hover = SETTLE_S
-    alt_small = hover + hover_s
-    alt_big = alt_small + SMALL_WINDOW_S
-    vel_small = alt_big + STEP_WINDOW_S
-    vel_zero = vel_small + SMALL_WINDOW_S
-    vel_big = vel_zero + BACK_TO_ZERO_S
+    # Each phase starts where the one before ends: the start times are the running sum
+    # of the phase lengths (the settling, the measured hover, the small and big altitude
+    # steps, the small velocity step, back to zero, the big velocity step).
+    lengths = (SETTLE_S, hover_s, SMALL_WINDOW_S, STEP_WINDOW_S, SMALL_WINDOW_S,
+               BACK_TO_ZERO_S, STEP_WINDOW_S)  # fmt: skip
     cruise = CRUISE_FRACTION_OF_MAX * v_max
     return _Schedule(
-        hover=hover,
-        alt_small=alt_small,
-        alt_big=alt_big,
-        vel_small=vel_small,
-        vel_zero=vel_zero,
-        vel_big=vel_big,
-        end=vel_big + STEP_WINDOW_S,
+        *itertools.accumulate(lengths),
         z0=START_ALT_M,
         v_small=min(1.0, 0.2 * v_max),
         v_big=VELOCITY_STEP_FRACTION_OF_CRUISE * cruise,
@@ -345,23 +359,6 @@ def _validate(wind_mps: float, wind_from_deg: float, duration_s: float) -> None:
         raise ScenarioError("--duration-s", duration_s, "a number of seconds >= 1")
 
 
-def _trace(
-    ticks: int,
-    t: NDArray[np.float64],
-    pos: NDArray[np.float64],
-    vel: NDArray[np.float64],
-    cmd: NDArray[np.float64],
-    power: NDArray[np.float64],
-    sched: _Schedule,
-) -> FlightTrace:
-    """The first ``ticks`` rows of the log as a :class:`FlightTrace` with the phase times."""
-    phases = ("hover", "alt_small", "alt_big", "vel_small", "vel_zero", "vel_big", "end")
-    return FlightTrace(
-        t[:ticks], pos[:ticks], vel[:ticks], cmd[:ticks, 0], cmd[:ticks, 1], power[:ticks],
-        {name: getattr(sched, name) for name in phases},
-    )  # fmt: skip
-
-
 def _fly(
     af: Any,
     cascade: Cascade,
@@ -378,11 +375,7 @@ def _fly(
     ap_every = physics_hz // autopilot_hz
     dt_ap = 1.0 / autopilot_hz
     n_ticks = round(end_s * autopilot_hz)
-    log_t = np.zeros(n_ticks)
-    log_pos = np.zeros((n_ticks, 3))
-    log_vel = np.zeros((n_ticks, 3))
-    log_cmd = np.zeros((n_ticks, 2))
-    log_pow = np.zeros(n_ticks)
+    log = FlightTrace.zeros(n_ticks, sched.phases())
     ticks = 0
     with World(physics_hz) as world:
         swarm = MultirotorSwarm(
@@ -428,16 +421,15 @@ def _fly(
                 dt_ap,
             )
             thrust_world = out.thrust_world_n
-            log_t[ticks], log_pos[ticks], log_vel[ticks] = t, pos[0], vel[0]
-            log_cmd[ticks] = z_cmd, v_cmd
-            log_pow[ticks] = swarm.power_w[0]
+            log.t_s[ticks], log.pos_m[ticks], log.vel_mps[ticks] = t, pos[0], vel[0]
+            log.alt_cmd_m[ticks], log.speed_cmd_mps[ticks] = z_cmd, v_cmd
+            log.power_w[ticks] = swarm.power_w[0]
             ticks += 1
             swarm.step(out.rotor_speed_radps, wind.velocity(t, pos), ap_every)
         reason = swarm.out_reason[0]
         wind_err = float(np.linalg.norm(estimator.estimate_mps[0] - wind.mean_mps[:2]))
 
-    trace = _trace(ticks, log_t, log_pos, log_vel, log_cmd, log_pow, sched)
-    return trace, reason, None if reason is not None else wind_err
+    return log.head(ticks), reason, None if reason is not None else wind_err
 
 
 def flight_test(
@@ -529,6 +521,20 @@ def _window(
     return trace.t_s[sel] - start, sel
 
 
+def _hover_metrics(trace: FlightTrace, sched: _Schedule, flown: bool) -> dict[str, float | None]:
+    """The hover phase's altitude RMS about the set point, m, horizontal drift, m, and
+    mean electric power, W (all None when the hover was not ``flown`` to its end)."""
+    if not flown:
+        return dict.fromkeys(("hover_alt_rms_m", "hover_horizontal_drift_m", "hover_power_w"))
+    _, sel = _window(trace, sched.hover, sched.alt_small)
+    xy = trace.pos_m[sel, :2]
+    return {
+        "hover_alt_rms_m": float(np.sqrt(np.mean((trace.pos_m[sel, 2] - sched.z0) ** 2))),
+        "hover_horizontal_drift_m": float(np.linalg.norm(xy[-1] - xy[0])),
+        "hover_power_w": float(np.mean(trace.power_w[sel])),
+    }
+
+
 def _evaluate(
     *,
     trace: FlightTrace,
@@ -555,13 +561,6 @@ def _evaluate(
         t = np.arange(0.0, end - start, 1.0 / meta["autopilot_hz"])
         return step_metrics(t, _predicted(vehicle, gains, axis, step, t), step)
 
-    hover_rms = hover_drift = hover_pow = None
-    if done(sched.alt_small):
-        _, sel = _window(trace, sched.hover, sched.alt_small)
-        hover_rms = float(np.sqrt(np.mean((trace.pos_m[sel, 2] - sched.z0) ** 2)))
-        xy = trace.pos_m[sel, :2]
-        hover_drift = float(np.linalg.norm(xy[-1] - xy[0]))
-        hover_pow = float(np.mean(trace.power_w[sel]))
     ground_err = None
     if done(sched.end):
         _, sel = _window(trace, sched.end - 2.0, sched.end)
@@ -570,9 +569,7 @@ def _evaluate(
     g_json = gains.to_json()["margins"]
     return FlightTestResult(
         model=af_model,
-        hover_alt_rms_m=hover_rms,
-        hover_horizontal_drift_m=hover_drift,
-        hover_power_w=hover_pow,
+        **_hover_metrics(trace, sched, done(sched.alt_small)),
         hover_power_model_w=hover_power_model_w,
         crashed=crashed,
         crash_reason=crash_reason,
