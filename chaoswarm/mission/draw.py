@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from chaoswarm.algorithm.territory import CoverageGrid, Territory
 from chaoswarm.core.errors import ScenarioError
-from chaoswarm.core.fleet import Fleet, FleetGroup
+from chaoswarm.core.fleet import Fleet
 from chaoswarm.core.geometry import Obstacles
 from chaoswarm.core.plant import PlantSpec
 from chaoswarm.core.rng import Stream, rng_for
@@ -60,18 +60,7 @@ def build_fleet(scenario: Scenario) -> Fleet:
     """Flatten the scenario's ``[[fleet]]`` groups, top speeds from the airframes."""
     from chaoswarm.core.airframes import load_airframe
 
-    groups = [
-        FleetGroup(
-            model=g.model,
-            count=g.count,
-            cruise_speed_mps=g.cruise_speed_mps,
-            scan_width_m=g.scan_width_m,
-            battery_wh=g.battery_wh,
-            max_speed_mps=g.max_speed_mps,
-            max_turn_rate_deg_s=g.max_turn_rate_deg_s,
-        )
-        for g in scenario.fleet
-    ]
+    groups = list(scenario.fleet)  # each FleetConfig is a checked FleetGroup
     tops = {g.model: load_airframe(g.model).max_speed_mps for g in scenario.fleet}
     for i, g in enumerate(scenario.fleet):
         top = g.max_speed_mps if g.max_speed_mps is not None else tops[g.model]

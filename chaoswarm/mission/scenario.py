@@ -46,6 +46,7 @@ from chaoswarm.core.config import (
 )
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.files import read_toml
+from chaoswarm.core.fleet import FleetGroup
 
 log = logging.getLogger(__name__)
 
@@ -201,14 +202,9 @@ class MissionConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class FleetConfig:
-    model: str
-    count: int
-    cruise_speed_mps: float
-    scan_width_m: float
-    battery_wh: float
-    max_speed_mps: float | None = None
-    max_turn_rate_deg_s: float = 90.0
+class FleetConfig(FleetGroup):
+    """A ``[[fleet]]`` table: a :class:`~chaoswarm.core.fleet.FleetGroup`, checked against
+    the scenario limits."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= L.MAX_DRONES:
@@ -387,6 +383,10 @@ def _jsonable(obj: Any) -> Any:
 # --- generic table -> dataclass ------------------------------------------------------------------
 
 
+#: Annotations a TOML value must match as it is (no conversion), and the words for them.
+_EXACT: dict[type, str] = {bool: "true or false", str: "a string"}
+
+
 def _coerce(tp: Any, value: Any, key: str) -> Any:
     """Check ``value`` against the annotation ``tp`` and convert it; raise ScenarioError."""
     origin = typing.get_origin(tp)
@@ -403,9 +403,9 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
         if not isinstance(value, str) or value not in {m.value for m in tp}:
             raise ScenarioError(key, value, f"one of {allowed}")
         return tp(value)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(key, value, "true or false")
+    if tp in _EXACT:
+        if not isinstance(value, tp):
+            raise ScenarioError(key, value, _EXACT[tp])
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -420,10 +420,6 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
         if huge_int or not math.isfinite(value):
             raise ScenarioError(key, value, "a finite number")
         return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ScenarioError(key, value, "a string")
-        return value
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ScenarioError(key, value, "a list")
