@@ -37,7 +37,7 @@ from chaoswarm.algorithm.params import BOUNDS_BY_SYMBOL, SYMBOLS, Params
 from chaoswarm.algorithm.terrain_profile import TerritoryProfile
 from chaoswarm.core import limits as L
 from chaoswarm.core.errors import ScenarioError
-from chaoswarm.core.files import read_toml
+from chaoswarm.core.files import read_toml, toml_value
 
 #: Params field names in θ order.
 FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params))
@@ -266,13 +266,8 @@ class RuleSet:
 
     def to_json(self) -> dict[str, Any]:
         """The rule set as the plain mapping a rules file holds (exact numbers)."""
-        return {
-            "alpha": self.alpha,
-            "adapt_period_s": self.adapt_period_s,
-            "t_r_cap_s": self.t_r_cap_s,
-            "max_shift_frac": self.max_shift_frac,
-            "rule": [r.to_entry() for r in self.rules],
-        }
+        constants = {k: getattr(self, k) for k in _CONSTANTS}
+        return {**constants, "rule": [r.to_entry() for r in self.rules]}
 
     def fingerprint(self) -> str:
         """SHA-256 of the canonical JSON: equal content, equal fingerprint."""
@@ -281,10 +276,10 @@ class RuleSet:
     def to_toml(self) -> str:
         """The rule set as a rules file; :func:`load_rules` reads it back equal."""
         d = self.to_json()
-        lines = [f"{k} = {_toml_value(d[k])}" for k in _CONSTANTS]
+        lines = [f"{k} = {toml_value(d[k])}" for k in _CONSTANTS]
         for entry in d["rule"]:
             lines += ["", "[[rule]]"]
-            lines += [f"{k} = {_toml_value(v)}" for k, v in entry.items()]
+            lines += [f"{k} = {toml_value(v)}" for k, v in entry.items()]
         return "\n".join(lines) + "\n"
 
     def with_constants(self, **changes: float) -> RuleSet:
@@ -298,20 +293,6 @@ class RuleSet:
 
 
 _CONSTANTS: tuple[str, ...] = ("alpha", "adapt_period_s", "t_r_cap_s", "max_shift_frac")
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)  # shortest repr round-trips exactly
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)  # a JSON string is a TOML basic string
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"no TOML form for {v!r}")
 
 
 def _number(key: str, value: Any, allowed: str = "a finite number") -> float:

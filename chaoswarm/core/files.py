@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import re
 import stat
@@ -174,3 +175,36 @@ def read_toml(path: str | Path, what: str = "TOML file") -> dict[str, Any]:
         raise ScenarioError(
             "toml", "deeply nested arrays", f"at most {L.MAX_NESTING} levels of nesting", file=f
         ) from None
+
+
+# ------------------------------------------------------------------ writing TOML
+
+
+def toml_key(k: str) -> str:
+    """``k`` as a TOML key: bare when it may be, else a quoted basic string."""
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else toml_string(k)
+
+
+def toml_string(s: str) -> str:
+    """``s`` as a TOML basic string (a JSON string is one)."""
+    return json.dumps(s, ensure_ascii=False)
+
+
+def toml_value(v: Any) -> str:
+    """``v`` (bool, int, finite float, str, mapping, list or tuple of these) as a TOML value;
+    floats as their shortest repr, so :func:`read_toml` reads back the same number."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"cannot write {v!r} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return toml_string(v)
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{toml_key(k)} = {toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")

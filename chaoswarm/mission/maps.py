@@ -35,6 +35,7 @@ from chaoswarm.algorithm.analyser import static_profile
 from chaoswarm.algorithm.terrain_profile import StaticProfile
 from chaoswarm.algorithm.territory import Territory
 from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.files import toml_key, toml_value
 from chaoswarm.core.geometry import Obstacles
 from chaoswarm.core.rng import Stream, rng_for
 from chaoswarm.mission.scenario import RandomObstacles, scenario_from_dict
@@ -449,15 +450,15 @@ def _emit(table: Mapping[str, Any], path: list[str], lines: list[str]) -> None:
     scalars = {k: v for k, v in table.items() if not _is_table(v) and not _is_table_array(v)}
     if path and (scalars or not any(_is_table(v) for v in table.values())):
         lines += ["", f"[{'.'.join(path)}]"]
-    lines += [f"{_key(k)} = {_value(v)}" for k, v in scalars.items()]
+    lines += [f"{toml_key(k)} = {toml_value(v)}" for k, v in scalars.items()]
     for k, v in table.items():
         if _is_table(v):
-            _emit(v, [*path, _key(k)], lines)
+            _emit(v, [*path, toml_key(k)], lines)
     for k, v in table.items():
         if _is_table_array(v):
             for item in v:
-                lines += ["", f"[[{'.'.join([*path, _key(k)])}]]"]
-                lines += [f"{_key(kk)} = {_value(vv)}" for kk, vv in item.items()]
+                lines += ["", f"[[{'.'.join([*path, toml_key(k)])}]]"]
+                lines += [f"{toml_key(kk)} = {toml_value(vv)}" for kk, vv in item.items()]
 
 
 def _is_table(v: Any) -> bool:
@@ -466,36 +467,6 @@ def _is_table(v: Any) -> bool:
 
 def _is_table_array(v: Any) -> bool:
     return isinstance(v, list) and bool(v) and all(isinstance(x, Mapping) for x in v)
-
-
-def _key(k: str) -> str:
-    import re
-
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _string(k)
-
-
-def _string(s: str) -> str:
-    import json
-
-    return json.dumps(s, ensure_ascii=False)
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ValueError(f"cannot write {v!r} to TOML")
-        return repr(v)
-    if isinstance(v, str):
-        return _string(v)
-    if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
 #: Columns of maps.csv.
