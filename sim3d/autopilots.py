@@ -163,25 +163,17 @@ class Autopilots:
             nav.any_fresh = False
         self._prev_vel = vel
 
-    def fly(
-        self,
-        track: NDArray[np.float64],
-        speed: NDArray[np.float64],
-        alt: NDArray[np.float64],
-        nav: Navigation,
-        truth: TrueState,
-    ) -> None:
-        """One autopilot step of every cascade on the (n,) track (rad), speed (m/s) and
-        altitude (m) to fly: sets :attr:`rotor_cmd` and :attr:`thrust_world`."""
-        self.fly_track, self.fly_speed = track, speed
+    def fly(self, cmd: CascadeCommand, nav: Navigation, truth: TrueState) -> None:
+        """One autopilot step of every cascade on ``cmd``, the (n,) track (rad), speed (m/s)
+        and altitude (m) to fly: sets :attr:`rotor_cmd` and :attr:`thrust_world`."""
+        self.fly_track, self.fly_speed = cmd.track_rad, cmd.ground_speed_mps
         wind_est = self.estimator.estimate_mps
         for g in self.groups:
             s = g.idx
-            cmd = CascadeCommand(track[s], speed[s], alt[s])
             out, g.state = g.cascade.step(
                 g.state,  # type: ignore[arg-type]  # set by start()
                 self._estimated(g, nav, truth),
-                cmd,
+                CascadeCommand(cmd.track_rad[s], cmd.ground_speed_mps[s], cmd.altitude_m[s]),
                 wind_est[s],
                 self._dt_ap,
             )

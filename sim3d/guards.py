@@ -24,12 +24,16 @@ that mission.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
+
+from chaoswarm.core.airframes import Airframe
+from chaoswarm.core.geometry import Obstacles
 
 from ._fence_kernel import distance_kernel, fence_kernel
 
@@ -40,6 +44,7 @@ __all__ = [
     "GUARD_REACTION_S",
     "NEIGHBOUR_MARGIN_M",
     "BoundarySegments",
+    "DroneBodies",
     "Geofence",
     "NeighbourGuard",
     "ObstacleGuard",
@@ -506,14 +511,46 @@ def brake_budget_mps2(max_tilt_rad: FloatArray) -> FloatArray:
     return np.array([GUARD_BRAKE_FRACTION * G_MPS2 * math.tan(t) for t in max_tilt_rad])
 
 
-class _Guard:
-    """What the three onboard guards share: the per-drone count :attr:`hits` of the steps
-    a guard changed the command, and the (track, speed) of a capped command."""
+@dataclass(frozen=True)
+class DroneBodies:
+    """What every guard knows of the drones it guards: their size and how hard they brake.
 
-    def __init__(self, n: int, enabled: bool) -> None:
+    Attributes
+    ----------
+    half_span_m
+        (n,) distance from the centre to the farthest rotor tip, m.
+    brake_mps2
+        (n,) braking budget, m/s² (:func:`brake_budget_mps2`).
+    """
+
+    half_span_m: FloatArray
+    brake_mps2: FloatArray
+
+    @classmethod
+    def of(cls, airframes: Sequence[Airframe]) -> DroneBodies:
+        """The bodies of the (nominal) ``airframes``, one per drone."""
+        half_span = [float(np.linalg.norm(af.rotor_pos_m, axis=1).max()) + af.rotor_radius_m
+                     for af in airframes]  # fmt: skip
+        brake = brake_budget_mps2(np.array([af.max_tilt_rad for af in airframes]))
+        return cls(np.array(half_span), brake)
+
+    @property
+    def n(self) -> int:
+        return int(np.asarray(self.brake_mps2).size)
+
+
+class _Guard:
+    """What the three onboard guards share: the drones' braking budgets, the per-drone
+    count :attr:`hits` of the steps a guard changed the command, and the (track, speed)
+    of a capped command."""
+
+    def __init__(self, bodies: DroneBodies, enabled: bool) -> None:
         self.enabled = bool(enabled)  #: off: the guard never changes a command
-        self.hits = np.zeros(n, dtype=np.int64)  #: (n,) autopilot steps it changed a command
+        #: (n,) autopilot steps it changed a command
+        self.hits = np.zeros(bodies.n, dtype=np.int64)
         self.armed = False  #: some drone may reach the hazard this tick
+        self.brake_mps2 = np.asarray(bodies.brake_mps2, dtype=np.float64)  #: (n,) m/s²
+        self._a_l = self.brake_mps2.tolist()  # as Python floats, for the scalar scans
 
     def _counted(
         self,
@@ -558,34 +595,25 @@ class ObstacleGuard(_Guard):
 
     Parameters
     ----------
-    center_m, radius_m
-        (m, 2) disc centres and (m,) radii, m.
-    half_span_m, brake_mps2
-        (n,) each drone's half span (rotor tip radius), m, and braking budget, m/s².
+    obstacles
+        The discs: (m, 2) centres and (m,) radii, m.
+    bodies
+        The drones' half spans and braking budgets.
     enabled
         Off: :meth:`arm` never arms it.
     """
 
-    def __init__(
-        self,
-        center_m: FloatArray,
-        radius_m: FloatArray,
-        half_span_m: FloatArray,
-        brake_mps2: FloatArray,
-        *,
-        enabled: bool = True,
-    ) -> None:
-        super().__init__(np.asarray(brake_mps2).size, enabled)
-        self.center_m = np.asarray(center_m, dtype=np.float64).reshape(-1, 2)
+    def __init__(self, obstacles: Obstacles, bodies: DroneBodies, *, enabled: bool = True) -> None:
+        super().__init__(bodies, enabled)
+        self.center_m = np.asarray(obstacles.center_m, dtype=np.float64).reshape(-1, 2)
         self.cx = np.ascontiguousarray(self.center_m[:, 0])  # contiguous for the hot loop
         self.cy = np.ascontiguousarray(self.center_m[:, 1])
-        self.radius_m = np.asarray(radius_m, dtype=np.float64).reshape(-1)
+        self.radius_m = np.asarray(obstacles.radius_m, dtype=np.float64).reshape(-1)
         #: (n, m) the disc as the airframe's centre sees it
-        self.guard_r = self.radius_m[None, :] + half_span_m[:, None] + GUARD_MARGIN_M
-        self.brake_mps2 = np.asarray(brake_mps2, dtype=np.float64)
+        half_span = np.asarray(bodies.half_span_m, dtype=np.float64)
+        self.guard_r = self.radius_m[None, :] + half_span[:, None] + GUARD_MARGIN_M
         # the same operands as Python floats, for the scalar scan of a few (drone, disc) pairs
         self._rows = (self.cx.tolist(), self.cy.tolist(), self.guard_r.tolist())
-        self._a_l = self.brake_mps2.tolist()
 
     def arm(self, pos_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm for this tick only if some drone could reach a disc's guard zone.
@@ -644,12 +672,7 @@ class ObstacleGuard(_Guard):
         guard radius, m (the full computation's values).
         """
         if self.hits.size * self.radius_m.size > _SCALAR_PAIRS_MAX:
-            rx = pos[:, 0:1] - self.cx  # (n, m) disc centre -> drone, x and y
-            ry = pos[:, 1:2] - self.cy
-            dist = rx * rx
-            dist += ry * ry
-            np.sqrt(dist, out=dist)
-            gap = dist - self.guard_r  # (n, m)
+            rx, ry, dist, gap = self._geometry(pos)
             fast = np.fmax(np.abs(speed), np.hypot(vel_now[:, 0], vel_now[:, 1]))
             near = gap <= _stop_bound_m(fast, self.brake_mps2, GUARD_REACTION_S)[:, None]
             ii, jj = np.nonzero(near)
@@ -679,6 +702,16 @@ class ObstacleGuard(_Guard):
                     gaps.append(d - r)
         return drone, rxs, rys, dists, gaps
 
+    def _geometry(self, pos: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Every (drone, disc) pair at the (n, 3) positions ``pos``: (n, m) disc centre ->
+        drone, x and y, m; its length, m; the length minus the guard radius, m."""
+        rx = pos[:, 0:1] - self.cx
+        ry = pos[:, 1:2] - self.cy
+        dist = rx * rx
+        dist += ry * ry
+        np.sqrt(dist, out=dist)
+        return rx, ry, dist, dist - self.guard_r
+
     def dense(
         self,
         pos: FloatArray,
@@ -693,12 +726,7 @@ class ObstacleGuard(_Guard):
         commanded velocities, m/s; ``track``, ``speed``: (n,) the command. The reference
         the sparse path equals, and its fallback.
         """
-        rx = pos[:, 0:1] - self.cx  # (n, m) disc centre -> drone, x and y
-        ry = pos[:, 1:2] - self.cy
-        dist = rx * rx
-        dist += ry * ry
-        np.sqrt(dist, out=dist)
-        gap = dist - self.guard_r  # (n, m)
+        rx, ry, dist, gap = self._geometry(pos)
         v_allow = braking_speed_mps(gap, self.brake_mps2[:, None], GUARD_REACTION_S)
         inv = -1.0 / np.maximum(dist, 1e-9)  # toward = drone -> disc centre
         v, hit = _cap_xy(v, rx * inv, ry * inv, v_allow, vel_now[:, :2])
@@ -721,8 +749,8 @@ class Geofence(_Guard):
     ----------
     polygon
         Ω (shapely polygon, holes included).
-    brake_mps2
-        (n,) braking budgets, m/s².
+    bodies
+        The drones (the fence uses their braking budgets).
     nav_sigma_m
         Per-axis σ of the navigation position, m: the margin is
         :data:`GEOFENCE_MARGIN_M` + 3σ.
@@ -731,19 +759,13 @@ class Geofence(_Guard):
     """
 
     def __init__(
-        self,
-        polygon: Any,
-        brake_mps2: FloatArray,
-        nav_sigma_m: float,
-        *,
-        enabled: bool = True,
+        self, polygon: Any, bodies: DroneBodies, nav_sigma_m: float, *, enabled: bool = True
     ) -> None:
-        super().__init__(np.asarray(brake_mps2).size, enabled)
+        super().__init__(bodies, enabled)
         self.segments = BoundarySegments.from_polygon(polygon)
-        self.brake_mps2 = np.asarray(brake_mps2, dtype=np.float64)
         self.margin_m = GEOFENCE_MARGIN_M + 3.0 * nav_sigma_m  #: the fence's margin, m
-        n = self.brake_mps2.size
-        self.max_outside_m = np.zeros(n)  #: largest true excursion outside Ω per drone, m
+        #: largest true excursion outside Ω per drone, m
+        self.max_outside_m = np.zeros(bodies.n)
 
     def arm(self, nav_xy_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm (the fence and the 48 Hz excursion log) only if a drone can reach its margin.
@@ -824,37 +846,29 @@ class NeighbourGuard(_Guard):
 
     Parameters
     ----------
-    half_span_m, brake_mps2
-        (n,) half spans, m, and braking budgets, m/s².
+    bodies
+        The drones' half spans and braking budgets.
     nav_sigma_m
         Per-axis σ of the navigation position, m.
     enabled
         Off: never armed, and command packets relay nothing.
     """
 
-    def __init__(
-        self,
-        half_span_m: FloatArray,
-        brake_mps2: FloatArray,
-        nav_sigma_m: float,
-        *,
-        enabled: bool = True,
-    ) -> None:
-        super().__init__(np.asarray(brake_mps2).size, enabled)
+    def __init__(self, bodies: DroneBodies, nav_sigma_m: float, *, enabled: bool = True) -> None:
+        super().__init__(bodies, enabled)
         self.nav_sigma_m = float(nav_sigma_m)
         # (n, n) disc radius of drone j as drone i's centre sees it; both positions are nav
         # solutions, so 3σ of their difference (√2 σ per axis) is added.
+        half_span = np.asarray(bodies.half_span_m, dtype=np.float64)
         r = (
-            half_span_m[:, None]
-            + half_span_m[None, :]
+            half_span[:, None]
+            + half_span[None, :]
             + NEIGHBOUR_MARGIN_M
             + 3.0 * math.sqrt(2.0) * self.nav_sigma_m
         )
         self._r = r.tolist()
-        self._a_l = np.asarray(brake_mps2, dtype=np.float64).tolist()
-        n = len(self._a_l)
         #: per drone: the neighbour reports it last received, or None
-        self.views: list[PeerView | None] = [None] * n
+        self.views: list[PeerView | None] = [None] * bodies.n
 
     def arm(
         self,

@@ -143,6 +143,7 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.cascade import CascadeCommand
 from chaoswarm.core.airframes import load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.plant import Commands, Event, Observation, PlantSpec, Truth
@@ -155,10 +156,10 @@ from .guards import (
     GEOFENCE_MARGIN_M,
     NEIGHBOUR_MARGIN_M,
     BoundarySegments,
+    DroneBodies,
     Geofence,
     NeighbourGuard,
     ObstacleGuard,
-    brake_budget_mps2,
     braking_speed_mps,
     cap_approach,
     geofence_velocity,
@@ -255,21 +256,14 @@ class PhysicsPlant:
             self.physics_hz, obstacles=spec.area.obstacles, obstacle_height_m=pc.obstacle_height_m
         )
         airframes = [load_airframe(m) for m in spec.fleet.model]
-        half_span = np.array(
-            [float(np.linalg.norm(af.rotor_pos_m, axis=1).max()) + af.rotor_radius_m
-             for af in airframes]
-        )  # fmt: skip
-        brake = brake_budget_mps2(np.array([af.max_tilt_rad for af in airframes]))
-        obs = spec.area.obstacles
-        self._obstacle = ObstacleGuard(
-            obs.center_m, obs.radius_m, half_span, brake, enabled=obstacle_guard
-        )
+        bodies = DroneBodies.of(airframes)
+        self._obstacle = ObstacleGuard(spec.area.obstacles, bodies, enabled=obstacle_guard)
         gnss = gnss_params_from_config(spec.gnss)
-        self._fence = Geofence(spec.area.polygon, brake, gnss.total_sigma_m, enabled=geofence)
-        self._nbr = NeighbourGuard(half_span, brake, gnss.total_sigma_m, enabled=neighbour_guard)
+        self._fence = Geofence(spec.area.polygon, bodies, gnss.total_sigma_m, enabled=geofence)
+        self._nbr = NeighbourGuard(bodies, gnss.total_sigma_m, enabled=neighbour_guard)
         # The bodies fly the drawn airframes; guards, cascades and the estimator the nominal.
         self.mismatch = Mismatch.draw(airframes, float(pc.model_mismatch), int(spec.seed))
-        self._swarm = self._spawn(airframes, half_span, gnss)
+        self._swarm = self._spawn(airframes, bodies.half_span_m, gnss)
         self._wind: WindField = wind_from_config(
             spec.wind,
             rng=rng_for(int(spec.seed), Stream.WIND),
@@ -296,13 +290,13 @@ class PhysicsPlant:
         """The bodies at their spawn points (:mod:`sim3d.spawn`), rotors at hover; the
         cascades (:class:`Autopilots`) and the sensors (:class:`Navigation`) on them."""
         spec = self._spec
-        obstacle, segments = self._obstacle, self._fence.segments
+        segments = self._fence.segments
         start_xy = spawn_apart(
             np.asarray(spec.start_pos_m, dtype=np.float64),
             np.asarray(spec.start_heading_rad, dtype=np.float64).reshape(-1),
-            half_span, segments, obstacle.center_m, obstacle.radius_m,
+            half_span, segments, spec.area.obstacles,
         )  # fmt: skip
-        start_xy = spawn_clear(start_xy, half_span, obstacle.center_m, obstacle.radius_m)
+        start_xy = spawn_clear(start_xy, half_span, spec.area.obstacles)
         start = np.column_stack([start_xy, np.full(self._n, float(spec.altitude_m))])
         rate = gnss.rate_hz
         period = 1.0 / self.autopilot_hz if rate is None else 1.0 / rate
@@ -503,7 +497,7 @@ class PhysicsPlant:
         # while a breach of the fence's margin is not.
         if self._obstacle.armed:
             track, speed = self._obstacle.apply(pos, vel, track, speed)
-        self._ap.fly(track, speed, alt, nav, truth)
+        self._ap.fly(CascadeCommand(track, speed, alt), nav, truth)
         # The wind at the drones, for the drag of the next autopilot period.
         if not self._wind_steady:
             self._wind_now = self._wind.velocity(k * self._dt, pos)

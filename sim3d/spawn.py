@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from chaoswarm.core.geometry import Obstacles
+
 from .guards import BoundarySegments
 
 __all__ = ["SPAWN_CLEARANCE_M", "SPAWN_SEPARATION_M", "spawn_apart", "spawn_clear"]
@@ -30,8 +32,7 @@ def _free(
     placed: NDArray[np.float64],
     room_m: float,
     segments: BoundarySegments,
-    obs_c: NDArray[np.float64],
-    obs_r: NDArray[np.float64],
+    obstacles: Obstacles,
 ) -> bool:
     """Whether point ``p`` (2,) is clear of the ``placed`` (k, 2) points, inside Ω by
     ``room_m`` and clear of every disc by ``room_m``."""
@@ -39,7 +40,8 @@ def _free(
     inside = bool(segments.contains(p[None])[0]) and bool(
         segments.nearest(p[None])[2].min() >= room_m
     )
-    off_discs = bool(np.all(np.hypot(*(obs_c - p).T) >= obs_r + room_m)) if obs_r.size else True
+    c, r = obstacles.center_m, obstacles.radius_m
+    off_discs = bool(np.all(np.hypot(*(c - p).T) >= r + room_m)) if r.size else True
     return bool(clear and inside and off_discs)
 
 
@@ -48,8 +50,7 @@ def spawn_apart(
     heading_rad: NDArray[np.float64],
     half_span_m: NDArray[np.float64],
     segments: BoundarySegments,
-    obs_c: NDArray[np.float64],
-    obs_r: NDArray[np.float64],
+    obstacles: Obstacles,
 ) -> NDArray[np.float64]:
     """Move spawn points closer than :data:`SPAWN_SEPARATION_M` to an earlier drone's.
 
@@ -64,8 +65,8 @@ def spawn_apart(
     ----------
     xy, heading_rad, half_span_m
         (n, 2) launch slots, m; (n,) or (1,) headings, rad; (n,) half spans, m.
-    segments, obs_c, obs_r
-        Ω's boundary; (m, 2) disc centres and (m,) radii, m.
+    segments, obstacles
+        Ω's boundary; the discs.
 
     Returns
     -------
@@ -83,7 +84,7 @@ def spawn_apart(
         room = float(half_span_m[i] + SPAWN_CLEARANCE_M)
         for ka, kh in steps:
             p = out[i] + SPAWN_SEPARATION_M * (ka * across + kh * along)
-            if _free(p, out[:i], room, segments, obs_c, obs_r):
+            if _free(p, out[:i], room, segments, obstacles):
                 log.info(
                     "drone %d spawn moved %.1f m away from another drone",
                     i,
@@ -97,20 +98,17 @@ def spawn_apart(
 
 
 def spawn_clear(
-    xy: NDArray[np.float64],
-    half_span_m: NDArray[np.float64],
-    obs_c: NDArray[np.float64],
-    obs_r: NDArray[np.float64],
+    xy: NDArray[np.float64], half_span_m: NDArray[np.float64], obstacles: Obstacles
 ) -> NDArray[np.float64]:
     """Move spawn points that would put the airframe into a disc radially out of it.
 
     The launch is chosen on the grid (cell centres outside the discs); a body has a size,
     so a centre within half a span of a disc would start in contact. ``xy``: (n, 2) spawn
-    points, m; ``half_span_m``: (n,); ``obs_c``, ``obs_r``: (m, 2) and (m,) discs, m.
+    points, m; ``half_span_m``: (n,) m; ``obstacles``: the discs.
     Returns the (n, 2) moved points, m.
     """
     out = xy.copy()
-    for j, (c, r) in enumerate(zip(obs_c, obs_r, strict=True)):
+    for j, (c, r) in enumerate(zip(obstacles.center_m, obstacles.radius_m, strict=True)):
         d = out - c
         dist = np.hypot(d[:, 0], d[:, 1])
         need = r + half_span_m + SPAWN_CLEARANCE_M

@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
 from chaoswarm.core.airframes import load_airframe
+from chaoswarm.core.geometry import Obstacles
 
 pytestmark = pytest.mark.physics
 
@@ -41,12 +42,20 @@ def _reach_m(f: float, a: float) -> float:
 def guard() -> sg.ObstacleGuard:
     """The obstacle guard of three Matrice 300 on :data:`DISCS`."""
     af = load_airframe("matrice300")
-    half_span = float(np.linalg.norm(af.rotor_pos_m, axis=1).max()) + af.rotor_radius_m
-    brake = sg.brake_budget_mps2(np.full(3, af.max_tilt_rad))
-    return sg.ObstacleGuard(
-        np.array([c for c, _ in DISCS]), np.array([r for _, r in DISCS]), np.full(3, half_span),
-        brake,
-    )  # fmt: skip
+    obstacles = Obstacles(np.array([c for c, _ in DISCS]), np.array([r for _, r in DISCS]))
+    return sg.ObstacleGuard(obstacles, sg.DroneBodies.of([af] * 3))
+
+
+def test_drone_bodies_of_an_airframe_by_hand() -> None:
+    """A body's half span is its farthest rotor hub plus a rotor radius; its braking
+    budget GUARD_BRAKE_FRACTION g tan(max tilt), one per drone."""
+    af = load_airframe("matrice300")
+    hub = max(math.hypot(*p) for p in af.rotor_pos_m.tolist())
+    bodies = sg.DroneBodies.of([af, af])
+    assert bodies.n == 2
+    assert bodies.half_span_m.tolist() == pytest.approx([hub + af.rotor_radius_m] * 2, rel=1e-12)
+    brake = sg.GUARD_BRAKE_FRACTION * 9.80665 * math.tan(af.max_tilt_rad)
+    assert bodies.brake_mps2.tolist() == pytest.approx([brake] * 2, rel=1e-12)
 
 
 def _unit(angle: float) -> np.ndarray:
@@ -247,7 +256,7 @@ def test_neighbour_relative_cap_matches_the_braking_law_by_hand() -> None:
     north component is kept; already flying east at 12 m/s it brakes first (2 v_allow − u);
     a report 0.5 s old is extrapolated along its velocity."""
     half_span, a = 1.0, 3.0
-    nbr = sg.NeighbourGuard(np.full(2, half_span), np.full(2, a), 0.0)
+    nbr = sg.NeighbourGuard(sg.DroneBodies(np.full(2, half_span), np.full(2, a)), 0.0)
 
     def fly(report_x: float, t_report_s: float, vel_now: float) -> tuple[float, float]:
         nbr.views = [([0.0, t_report_s], [[0.0, 0.0], [report_x, 0.0]],
@@ -276,7 +285,7 @@ def test_neighbour_relative_cap_matches_the_braking_law_by_hand() -> None:
 def test_neighbour_guard_arms_only_when_a_pair_can_meet() -> None:
     """Two drones 500 m apart at 10 m/s cannot meet in a 0.1 s tick; 20 m apart they can;
     a stale relayed report arms it whatever the distance; one flying drone never does."""
-    nbr = sg.NeighbourGuard(np.full(2, 1.0), np.full(2, 3.0), 0.0)
+    nbr = sg.NeighbourGuard(sg.DroneBodies(np.full(2, 1.0), np.full(2, 3.0)), 0.0)
     fresh = ([1.0, 1.0], [[0.0, 0.0], [500.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]], [True, True])
     nbr.views = [fresh, fresh]
     v = np.full(2, 10.0)
@@ -298,7 +307,7 @@ def test_obstacle_guard_arms_only_near_a_disc(guard) -> None:  # type: ignore[no
     near[1, :2] = (400.0, 100.0 + guard.guard_r[1, 2] + 5.0)  # 5 m off disc 2's guard zone
     guard.arm(near, np.full(3, 12.0), 0.1)
     assert guard.armed
-    off = sg.ObstacleGuard(guard.center_m, guard.radius_m, np.ones(3), guard.brake_mps2,
-                           enabled=False)  # fmt: skip
+    bodies = sg.DroneBodies(np.ones(3), guard.brake_mps2)
+    off = sg.ObstacleGuard(Obstacles(guard.center_m, guard.radius_m), bodies, enabled=False)
     off.arm(near, np.full(3, 12.0), 0.1)
     assert not off.armed

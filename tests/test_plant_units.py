@@ -13,6 +13,7 @@ from shapely.geometry import Polygon
 
 from chaoswarm.core.config import DroneLoss, GnssDropout, LinkBlackout, LinkConfig
 from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.geometry import Obstacles
 from chaoswarm.core.plant import Commands
 
 pytestmark = pytest.mark.physics
@@ -128,7 +129,7 @@ SQUARE = BoundarySegments.from_polygon(Polygon([(0, 0), (100, 0), (100, 100), (0
 def test_two_drones_in_one_cell_are_moved_apart_across_the_heading() -> None:
     """Heading east (0 rad): 'across' is north, so the second drone moves 5 m north."""
     xy = np.array([[50.0, 50.0], [50.0, 50.0]])
-    out = spawn_apart(xy, np.zeros(2), np.ones(2), SQUARE, np.zeros((0, 2)), np.zeros(0))
+    out = spawn_apart(xy, np.zeros(2), np.ones(2), SQUARE, Obstacles())
     assert out[0].tolist() == [50.0, 50.0]
     np.testing.assert_allclose(out[1], [50.0, 50.0 + SPAWN_SEPARATION_M], atol=1e-12)
 
@@ -136,8 +137,8 @@ def test_two_drones_in_one_cell_are_moved_apart_across_the_heading() -> None:
 def test_a_spawn_point_in_a_disc_moves_radially_out() -> None:
     """Disc r = 10 at (50, 50); a drone 4 m east of the centre, half span 1 m, goes to
     r + 1 + 1 (clearance) = 12 m east."""
-    out = spawn_clear(np.array([[54.0, 50.0]]), np.ones(1), np.array([[50.0, 50.0]]),
-                      np.array([10.0]))  # fmt: skip
+    disc = Obstacles(np.array([[50.0, 50.0]]), np.array([10.0]))
+    out = spawn_clear(np.array([[54.0, 50.0]]), np.ones(1), disc)
     np.testing.assert_allclose(out, [[62.0, 50.0]], atol=1e-12)
 
 
