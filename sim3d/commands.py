@@ -118,17 +118,15 @@ def flight_test_command(
         ``--wind-mps`` negative or not a number, ``--wind-from-deg`` / ``--duration-s``
         invalid, or an unknown model (``fleet.model``).
     """
-    from .flight_test import DEFAULT_HOVER_S, _validate, flight_test
+    from .flight_test import DEFAULT_HOVER_S, flight_test
 
-    duration = DEFAULT_HOVER_S if duration_s is None else duration_s
-    _validate(wind_mps, wind_from_deg, duration)
-    load_airframe(model)  # the loader's ScenarioError for an unknown model, before any work
     out = Path(out_dir) if out_dir is not None else None
+    # flight_test checks the wind, the duration and the model before any work
     result = flight_test(
         model,
-        wind_mps=float(wind_mps),
-        wind_from_deg=float(wind_from_deg),
-        duration_s=float(duration),
+        wind_mps=wind_mps,
+        wind_from_deg=wind_from_deg,
+        duration_s=DEFAULT_HOVER_S if duration_s is None else duration_s,
         out_dir=out,
         overwrite=True,
     )
