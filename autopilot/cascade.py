@@ -192,26 +192,6 @@ class EstimatedState:
     rot: NDArray[np.float64]  #: (n, 3, 3) body-to-world rotation
     rates_body_radps: NDArray[np.float64]  #: (n, 3) angular velocity in the body frame, rad/s
 
-    @classmethod
-    def from_quaternion(
-        cls,
-        pos_m: NDArray[np.float64],
-        vel_mps: NDArray[np.float64],
-        quat_xyzw: NDArray[np.float64],
-        rates_body_radps: NDArray[np.float64],
-    ) -> EstimatedState:
-        """From PyBullet-order quaternions (x, y, z, w), (n, 4).
-
-        PyBullet's ``getBaseVelocity`` returns the angular velocity in the *world* frame;
-        convert it with :func:`world_to_body` first.
-        """
-        return cls(
-            np.asarray(pos_m, dtype=np.float64),
-            np.asarray(vel_mps, dtype=np.float64),
-            quat_xyzw_to_rotmat(quat_xyzw),
-            np.asarray(rates_body_radps, dtype=np.float64),
-        )
-
     @property
     def n(self) -> int:
         return int(self.pos_m.shape[0])
@@ -224,15 +204,6 @@ class CascadeCommand:
     track_rad: NDArray[np.float64]  #: (n,) desired ground-track heading, ENU math angle
     ground_speed_mps: NDArray[np.float64]  #: (n,) desired ground speed
     altitude_m: NDArray[np.float64]  #: (n,) desired z (world ENU up), m
-
-    @classmethod
-    def from_plant_commands(cls, commands: object) -> CascadeCommand:
-        """From any object with ``heading_rad``, ``speed_mps``, ``altitude_m`` (duck typing)."""
-        return cls(
-            np.asarray(commands.heading_rad, dtype=np.float64),  # type: ignore[attr-defined]
-            np.asarray(commands.speed_mps, dtype=np.float64),  # type: ignore[attr-defined]
-            np.asarray(commands.altitude_m, dtype=np.float64),  # type: ignore[attr-defined]
-        )
 
 
 @dataclass(frozen=True, slots=True, eq=False)  # holds arrays: == would be ambiguous

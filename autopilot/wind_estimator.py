@@ -25,6 +25,7 @@ give the same numbers, so filterpy is the reference for the vectorised kernel.
 from __future__ import annotations
 
 import math
+from dataclasses import astuple, dataclass, fields
 from enum import StrEnum
 
 import numpy as np
@@ -40,14 +41,72 @@ class Backend(StrEnum):
     FILTERPY = "filterpy"  #: one filterpy KalmanFilter per drone (reference, n <= ~100)
 
 
-class _WindFilter:
-    """What both estimators share: the checks of their parameters and inputs, the
-    filterpy reference bank, and the crab angle their wind estimate calls for."""
+@dataclass(frozen=True, slots=True)
+class WindNoise:
+    """The noise model of a wind filter (the symbols of the module docstring).
 
-    n: int
-    _filters: list[KalmanFilter]
+    Attributes
+    ----------
+    q
+        Random-walk intensity of the wind, (m/s)²/s: Q = q · dt_s · I.
+    r
+        Measurement noise variance of z, (m/s)²: R = r · I.
+    p0
+        Initial variance of each wind component, (m/s)² (the estimate starts at zero).
+    q_scale, p0_scale
+        :class:`ScaledWindEstimator` only: random-walk intensity of the air-speed scale θ,
+        1/s (a constant parameter: small), and its initial variance (θ₀ = 1).
+    """
+
+    q: float
+    r: float
+    p0: float = 25.0
+    q_scale: float = 1e-5
+    p0_scale: float = 0.04
+
+    def __post_init__(self) -> None:
+        for f, val in zip(fields(self), astuple(self), strict=True):
+            if not (math.isfinite(val) and val > 0):
+                raise ValueError(f"WindNoise {f.name} = {val!r}: expected a number > 0")
+
+
+class _WindFilter:
+    """What both estimators share: the construction and its checks, the checks of the
+    inputs, the filterpy reference bank, and the crab angle their wind estimate calls for.
+
+    Parameters
+    ----------
+    n
+        Number of drones (>= 1).
+    dt_s
+        Interval between :meth:`update` calls, s.
+    noise
+        :class:`WindNoise`.
+    backend
+        :class:`Backend`.
+    """
 
     _x: NDArray[np.float64]  #: (n, d) the vectorised kernel's state
+
+    def __init__(
+        self, n: int, dt_s: float, noise: WindNoise, backend: Backend = Backend.VECTORISED
+    ) -> None:
+        name = type(self).__name__
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f"{name} dt_s = {dt_s!r}: expected a number > 0")
+        if n < 1:
+            raise ValueError(f"{name} n = {n!r}: expected >= 1")
+        self.n, self.dt_s, self.noise = n, dt_s, noise
+        self.backend = Backend(backend)
+        q_mat, p0_mat = self._start()
+        self._filters: list[KalmanFilter] = []
+        if self.backend is Backend.FILTERPY:
+            self._filters = self._bank(self._x, q_mat, noise.r * np.eye(2), p0_mat)
+
+    def _start(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Set the vectorised kernel's initial state; return the filter's Q (d, d) and
+        P0 (n, d, d) for the reference bank."""
+        raise NotImplementedError
 
     @property
     def state(self) -> NDArray[np.float64]:
@@ -71,15 +130,6 @@ class _WindFilter:
     def _covariance(self) -> NDArray[np.float64]:
         """The vectorised kernel's (n, d, d) covariance."""
         raise NotImplementedError
-
-    @staticmethod
-    def _check_params(name: str, n: int, **values: float) -> None:
-        """Every value finite and > 0 and n >= 1, else a ValueError naming it."""
-        for key, val in values.items():
-            if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"{name} {key} = {val!r}: expected a number > 0")
-        if n < 1:
-            raise ValueError(f"{name} n = {n!r}: expected >= 1")
 
     @staticmethod
     def _bank(
@@ -153,48 +203,18 @@ class _WindFilter:
 
 
 class WindEstimator(_WindFilter):
-    """Kalman filter for the wind at each of n drones.
+    """Kalman filter for the wind at each of n drones (parameters: :class:`_WindFilter`;
+    of the :class:`WindNoise` it uses q, r and p0)."""
 
-    Parameters
-    ----------
-    n
-        Number of drones.
-    dt_s
-        Interval between :meth:`update` calls, s.
-    q
-        Random-walk intensity of the wind, (m/s)²/s: Q = q · dt_s · I.
-    r
-        Measurement noise variance of z = v_ground - v_air, (m/s)²: R = r · I.
-    p0
-        Initial variance of each wind component, (m/s)² (initial estimate is zero).
-    backend
-        :class:`Backend`.
-    """
-
-    def __init__(
-        self,
-        n: int,
-        dt_s: float,
-        q: float,
-        r: float,
-        p0: float = 25.0,
-        backend: Backend = Backend.VECTORISED,
-    ) -> None:
-        self._check_params("WindEstimator", n, dt_s=dt_s, q=q, r=r, p0=p0)
-        self.n, self.dt_s, self.q, self.r, self.p0 = n, dt_s, q, r, p0
-        self.backend = Backend(backend)
-        self._q_mat = q * dt_s * np.eye(2)
-        self._r_mat = r * np.eye(2)
+    def _start(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        q, p0, n = self.noise.q, self.noise.p0, self.n
         self._x = np.zeros((n, 2))
         # P0 = p0 I, Q = q Δt I, R = r I and H = F = I: every P of the filter is then a
         # multiple of I (K = P S⁻¹ is too, and the Joseph form keeps it so), so the
         # vectorised kernel carries one variance per drone, P = p I, exactly.
         self._var = np.full(n, float(p0))
-        self._q_var = q * dt_s
-        self._filters = []
-        if self.backend is Backend.FILTERPY:
-            p0_mat = np.broadcast_to(p0 * np.eye(2), (n, 2, 2))
-            self._filters = self._bank(self._x, self._q_mat, self._r_mat, p0_mat)
+        self._q_var = q * self.dt_s
+        return q * self.dt_s * np.eye(2), np.broadcast_to(p0 * np.eye(2), (n, 2, 2))
 
     # ------------------------------------------------------------------ estimates
     def _covariance(self) -> NDArray[np.float64]:
@@ -221,11 +241,12 @@ class WindEstimator(_WindFilter):
             return
         x = self._x
         # S = H P⁻ Hᵀ + R = (p⁻ + r) I;  K = P⁻ Hᵀ S⁻¹ = κ I,  κ = p⁻ / (p⁻ + r)
-        kappa = p / (p + self.r)
+        r = self.noise.r
+        kappa = p / (p + r)
         # x = x⁻ + K (z - H x⁻)
         x_new = x + kappa[:, None] * (z - x)
         # Joseph form: P = (I - K H) P⁻ (I - K H)ᵀ + K R Kᵀ  ->  p = (1 - κ)² p⁻ + κ² r
-        p_new = (1.0 - kappa) ** 2 * p + kappa**2 * self.r
+        p_new = (1.0 - kappa) ** 2 * p + kappa**2 * r
         if ok.all():
             self._x, self._var = x_new, p_new
         else:
@@ -296,48 +317,18 @@ class ScaledWindEstimator(_WindFilter):
     The default ``Backend.VECTORISED`` runs the equations over drones with the Joseph
     update; ``Backend.FILTERPY`` one ``filterpy.kalman.KalmanFilter`` per drone (reference).
 
-    Parameters
-    ----------
-    n
-        Number of drones.
-    dt_s
-        Interval between :meth:`update` calls, s.
-    q, r, p0
-        As :class:`WindEstimator`: wind random walk (m/s)²/s, measurement variance
-        (m/s)², initial wind variance (m/s)².
-    q_scale
-        Random-walk intensity of θ, 1/s (a constant parameter: small).
-    p0_scale
-        Initial variance of θ (θ₀ = 1).
-    backend
-        :class:`Backend`.
+    Parameters are those of :class:`_WindFilter`; of the :class:`WindNoise` it uses all
+    five (q_scale and p0_scale are θ's).
     """
 
-    def __init__(
-        self,
-        n: int,
-        dt_s: float,
-        q: float,
-        r: float,
-        p0: float = 25.0,
-        q_scale: float = 1e-5,
-        p0_scale: float = 0.04,
-        backend: Backend = Backend.VECTORISED,
-    ) -> None:
-        self._check_params(
-            "ScaledWindEstimator", n, dt_s=dt_s, q=q, r=r, p0=p0, q_scale=q_scale,
-            p0_scale=p0_scale,
-        )  # fmt: skip
-        self.n, self.dt_s, self.r = n, dt_s, r
-        self.backend = Backend(backend)
-        self._q = dt_s * np.diag([q, q, q_scale])
-        self._r = r * np.eye(2)
-        self._x = np.zeros((n, 3))
+    def _start(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        nz = self.noise
+        self._q = self.dt_s * np.diag([nz.q, nz.q, nz.q_scale])
+        self._r = nz.r * np.eye(2)
+        self._x = np.zeros((self.n, 3))
         self._x[:, 2] = 1.0
-        self._p = np.broadcast_to(np.diag([p0, p0, p0_scale]), (n, 3, 3)).copy()
-        self._filters = []
-        if self.backend is Backend.FILTERPY:
-            self._filters = self._bank(self._x, self._q, self._r, self._p)
+        self._p = np.broadcast_to(np.diag([nz.p0, nz.p0, nz.p0_scale]), (self.n, 3, 3)).copy()
+        return self._q, self._p
 
     @property
     def airspeed_scale(self) -> NDArray[np.float64]:
@@ -366,7 +357,9 @@ class ScaledWindEstimator(_WindFilter):
         innov = z - np.einsum("nij,nj->ni", h, x)
         x_new = x + np.einsum("nij,nj->ni", k, innov)
         a = np.eye(3) - np.einsum("nij,njk->nik", k, h)  # I − K H
-        p_new = np.einsum("nij,njk,nlk->nil", a, p, a) + self.r * np.einsum("nij,nkj->nik", k, k)
+        p_new = np.einsum("nij,njk,nlk->nil", a, p, a) + self.noise.r * np.einsum(
+            "nij,nkj->nik", k, k
+        )
         self._x = np.where(ok[:, None], x_new, x)
         self._p = np.where(ok[:, None, None], p_new, p)
 

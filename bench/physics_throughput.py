@@ -53,10 +53,7 @@ from chaoswarm.core.rng import Stream, rng_for
 from sim3d.autopilots import (
     WIND_MAX_ACCEL_MPS2,
     WIND_MIN_AIRSPEED_MPS,
-    WIND_P0_SCALE,
-    WIND_Q,
-    WIND_Q_SCALE,
-    WIND_R,
+    WIND_NOISE,
     WIND_WEIGHT_TAU_S,
 )
 from sim3d.flight_test import designed_gains
@@ -130,9 +127,7 @@ def full_stack(
     # The plant's estimator (sim3d.autopilots.Autopilots): the scaled filter, updated once
     # per fix, fed the air velocity of the specific-force balance with the nominal drag.
     fix_period_s = 1.0 / (gnss.params.rate_hz or AUTOPILOT_HZ)
-    estimator = ScaledWindEstimator(
-        n, fix_period_s, q=WIND_Q, r=WIND_R, q_scale=WIND_Q_SCALE, p0_scale=WIND_P0_SCALE
-    )
+    estimator = ScaledWindEstimator(n, fix_period_s, WIND_NOISE)
     drag_per_mass = af.drag_coeff_xy_n_per_mps2 / af.mass_kg
     weight_alpha = 1.0 - math.exp(-dt_ap / WIND_WEIGHT_TAU_S)
     n_steps = round(seconds * AUTOPILOT_HZ) * ap_every

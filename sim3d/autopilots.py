@@ -23,7 +23,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, CascadeState, EstimatedState
-from autopilot.wind_estimator import ScaledWindEstimator, air_velocity_from_specific_force
+from autopilot.wind_estimator import (
+    ScaledWindEstimator,
+    WindNoise,
+    air_velocity_from_specific_force,
+)
 from chaoswarm.core.airframes import G_MPS2, Airframe
 from chaoswarm.core.fleet import Fleet
 
@@ -34,20 +38,16 @@ from .vehicle_adapter import vehicle_params
 __all__ = [
     "WIND_MAX_ACCEL_MPS2",
     "WIND_MIN_AIRSPEED_MPS",
-    "WIND_P0_SCALE",
-    "WIND_Q",
-    "WIND_Q_SCALE",
-    "WIND_R",
+    "WIND_NOISE",
     "WIND_WEIGHT_TAU_S",
     "Autopilots",
 ]
 
-WIND_Q = 0.05  #: wind random-walk intensity of the estimator, (m/s)²/s
-WIND_R = 1.0  #: variance of z = v_ground − v_air, (m/s)²
+#: The estimator's noise: the wind's random walk q, (m/s)²/s; the variance r of
+#: z = v_ground − v_air, (m/s)²; the prior variance of the air-speed scale θ, σ 0.2, which
+#: covers θ = √(β₀/β) for ±30 % in c and m; θ's random walk, 1/s (a constant of the airframe)
+WIND_NOISE = WindNoise(q=0.05, r=1.0, p0_scale=0.04, q_scale=1e-5)
 WIND_MIN_AIRSPEED_MPS = 1.0  #: below this airspeed the drag is too small to invert
-#: prior variance of the air-speed scale θ: σ 0.2 covers θ = √(β₀/β) for ±30 % in c and m
-WIND_P0_SCALE = 0.04
-WIND_Q_SCALE = 1e-5  #: θ's random walk, 1/s (a constant of the airframe)
 #: the drag balance is read only in near-steady flight: above this horizontal acceleration
 #: the commanded thrust leads the rotors' (motor lag) and θ would learn the lag, m/s²
 WIND_MAX_ACCEL_MPS2 = 1.0
@@ -116,9 +116,7 @@ class Autopilots:
         self.weight_thrust = self.thrust_world[:, 2].copy()
         self._weight_alpha = 1.0 - float(np.exp(-self._dt_ap / WIND_WEIGHT_TAU_S))
         self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
-        self.estimator = ScaledWindEstimator(
-            n, fix_period_s, q=WIND_Q, r=WIND_R, q_scale=WIND_Q_SCALE, p0_scale=WIND_P0_SCALE
-        )
+        self.estimator = ScaledWindEstimator(n, fix_period_s, WIND_NOISE)
         self._prev_vel = np.zeros((n, 3))
         #: the (track, speed) flown after the guards, (n,) rad and m/s
         self.fly_track, self.fly_speed = np.zeros(n), np.zeros(n)

@@ -62,7 +62,7 @@ from autopilot.design import (
     predicted_velocity_step,
 )
 from autopilot.vehicle import VehicleParams
-from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
+from autopilot.wind_estimator import WindEstimator, WindNoise, air_velocity_from_thrust
 from chaoswarm.core.airframes import load_airframe
 from chaoswarm.core.config import GnssPreset
 from chaoswarm.core.errors import ScenarioError
@@ -101,8 +101,7 @@ SMALL_WINDOW_S = 12.0
 STEP_WINDOW_S = 15.0
 BACK_TO_ZERO_S = 6.0
 # Wind-estimator tuning: random walk q (m/s)²/s and measurement variance r (m/s)².
-_WIND_Q = 0.05
-_WIND_R = 1.0
+_WIND_NOISE = WindNoise(q=0.05, r=1.0)
 _WIND_MIN_AIRSPEED_MPS = 1.0
 
 
@@ -385,7 +384,7 @@ def _fly(
             initial_rotor_speed_radps=cascade.hover_rotor_speed_radps(1),
             aero_every=ap_every,
         )
-        estimator = WindEstimator(1, dt_ap, q=_WIND_Q, r=_WIND_R)
+        estimator = WindEstimator(1, dt_ap, _WIND_NOISE)
         # Below ~1 m/s of airspeed the drag is too small to invert: skip those updates.
         min_drag = af.drag_coeff_xy_n_per_mps2 * _WIND_MIN_AIRSPEED_MPS**2
         pos, vel, _quat, omega_b = swarm.state()

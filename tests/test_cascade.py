@@ -25,7 +25,7 @@ from autopilot.cascade import (
 from autopilot.design import GainSet, design_gains, predicted_altitude_step
 from autopilot.mixer import Mixer
 from autopilot.vehicle import VehicleParams, VehicleParamsError
-from autopilot.wind_estimator import WindEstimator, air_velocity_from_thrust
+from autopilot.wind_estimator import WindEstimator, WindNoise, air_velocity_from_thrust
 from chaoswarm.core.angles import wrap_angle
 
 G = 9.80665
@@ -239,9 +239,8 @@ def test_zero_error_commands_hover(name: str) -> None:
 def test_limits_hold_on_huge_commands(q, vel, rates, track, speed, alt, wind) -> None:
     c = cascade("x500")
     v = c.vehicle
-    est = EstimatedState.from_quaternion(
-        np.array([[0.0, 0.0, 10.0]]), np.array([vel]), np.array([q]), np.array([rates])
-    )
+    rot = quat_xyzw_to_rotmat(np.array([q]))
+    est = EstimatedState(np.array([[0.0, 0.0, 10.0]]), np.array([vel]), rot, np.array([rates]))
     cmd = CascadeCommand(np.array([track]), np.array([speed]), np.array([alt]))
     state = c.initial_state(est)
     for _ in range(3):  # a few steps so the integrators and D terms are exercised
@@ -288,12 +287,8 @@ def test_same_inputs_same_outputs() -> None:
     c = cascade("crazyflie")
     rng = np.random.default_rng(11)
     n = 8
-    est = EstimatedState.from_quaternion(
-        rng.normal(size=(n, 3)),
-        rng.normal(size=(n, 3)),
-        rng.normal(size=(n, 4)),
-        rng.normal(size=(n, 3)),
-    )
+    pos, vel, quat = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+    est = EstimatedState(pos, vel, quat_xyzw_to_rotmat(quat), rng.normal(size=(n, 3)))
     cmd = CascadeCommand(rng.uniform(-3, 3, n), rng.uniform(0, 5, n), rng.uniform(0, 20, n))
     wind = rng.normal(size=(n, 2))
 
@@ -392,7 +387,7 @@ def fly(
     lag = 1 - math.exp(-dt / v.motor_tau_s)
     wind3 = np.array([wind_mps[0], wind_mps[1], 0.0])
     state = c.initial_state(EstimatedState(pos, vel, rot, w))
-    est_wind = WindEstimator(1, 1 / AUTOPILOT_HZ, q=0.05, r=0.5)
+    est_wind = WindEstimator(1, 1 / AUTOPILOT_HZ, WindNoise(q=0.05, r=0.5))
     prev_vel = vel.copy()
     log: dict[str, list] = {"t": [], "pos": [], "vel": [], "wind": [], "yaw": []}
     for k in range(round(t_end_s * PHYSICS_HZ)):

@@ -40,7 +40,7 @@ from autopilot.cascade import (
 from autopilot.design import design_gains
 from autopilot.mixer import Mixer
 from autopilot.vehicle import VehicleParams
-from autopilot.wind_estimator import Backend, WindEstimator
+from autopilot.wind_estimator import Backend, WindEstimator, WindNoise
 from chaoswarm.core.airframes import load_airframe
 from sim3d.multirotor import MultirotorSwarm, OutReason
 from sim3d.wind import ConstantWind
@@ -254,8 +254,8 @@ def test_a_nan_command_reaches_the_rotors_as_nan(field: str) -> None:
 
 def test_vectorised_estimator_matches_filterpy_on_random_masks() -> None:
     n = 9
-    a = WindEstimator(n, 1 / 48, q=0.05, r=0.7, p0=16.0, backend=Backend.VECTORISED)
-    b = WindEstimator(n, 1 / 48, q=0.05, r=0.7, p0=16.0, backend=Backend.FILTERPY)
+    a = WindEstimator(n, 1 / 48, WindNoise(q=0.05, r=0.7, p0=16.0), backend=Backend.VECTORISED)
+    b = WindEstimator(n, 1 / 48, WindNoise(q=0.05, r=0.7, p0=16.0), backend=Backend.FILTERPY)
     rng = np.random.default_rng(5)
     for k in range(200):
         prob = (0.0, 0.3, 1.0)[k % 3]  # predict-only, mixed and all-valid calls

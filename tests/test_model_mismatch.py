@@ -12,6 +12,7 @@ from autopilot.wind_estimator import (
     Backend,
     ScaledWindEstimator,
     WindEstimator,
+    WindNoise,
     air_velocity_from_specific_force,
 )
 from chaoswarm.app.cli import main
@@ -147,8 +148,8 @@ def _synthetic(est, theta: float, wind: np.ndarray, steps: int, seed: int, p_val
 
 def test_scaled_kernel_equals_filterpy() -> None:
     wind = np.array([-8.0, 1.0])
-    a = ScaledWindEstimator(5, 0.2, q=0.05, r=1.0, backend=Backend.VECTORISED)
-    b = ScaledWindEstimator(5, 0.2, q=0.05, r=1.0, backend=Backend.FILTERPY)
+    a = ScaledWindEstimator(5, 0.2, WindNoise(q=0.05, r=1.0), backend=Backend.VECTORISED)
+    b = ScaledWindEstimator(5, 0.2, WindNoise(q=0.05, r=1.0), backend=Backend.FILTERPY)
     ra = _synthetic(a, 0.85, wind, 80, seed=2, p_valid=0.7)
     rb = _synthetic(b, 0.85, wind, 80, seed=2, p_valid=0.7)
     np.testing.assert_allclose(ra, rb, rtol=1e-10, atol=1e-10)
@@ -159,8 +160,8 @@ def test_scale_state_removes_the_drag_bias_the_plain_filter_keeps() -> None:
     """θ = 0.85 (drag per mass 38 % above nominal), 12 m/s air speed: the plain filter's
     wind is off by ~(1 − θ) 12 = 1.8 m/s along u; the scaled one learns θ."""
     wind, n = np.array([-8.0, 0.0]), 10
-    scaled = ScaledWindEstimator(n, 0.2, q=0.05, r=1.0)
-    plain = WindEstimator(n, 0.2, q=0.05, r=1.0)
+    scaled = ScaledWindEstimator(n, 0.2, WindNoise(q=0.05, r=1.0))
+    plain = WindEstimator(n, 0.2, WindNoise(q=0.05, r=1.0))
     e_s = np.linalg.norm(_synthetic(scaled, 0.85, wind, 300, seed=4) - wind, axis=2)
     e_p = np.linalg.norm(_synthetic(plain, 0.85, wind, 300, seed=4) - wind, axis=2)
     assert np.sqrt(np.mean(e_s[150:] ** 2)) < 0.4

@@ -9,7 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.wind_estimator import Backend, WindEstimator, air_velocity_from_thrust
+from autopilot.wind_estimator import (
+    Backend,
+    ScaledWindEstimator,
+    WindEstimator,
+    WindNoise,
+    air_velocity_from_thrust,
+)
 
 
 def noisy_run(
@@ -28,8 +34,8 @@ def noisy_run(
 
 def test_vectorised_kernel_equals_filterpy() -> None:
     n, wind = 7, np.array([3.0, -2.0])
-    a = WindEstimator(n, 0.1, q=0.02, r=0.8, p0=9.0, backend=Backend.VECTORISED)
-    b = WindEstimator(n, 0.1, q=0.02, r=0.8, p0=9.0, backend=Backend.FILTERPY)
+    a = WindEstimator(n, 0.1, WindNoise(q=0.02, r=0.8, p0=9.0), backend=Backend.VECTORISED)
+    b = WindEstimator(n, 0.1, WindNoise(q=0.02, r=0.8, p0=9.0), backend=Backend.FILTERPY)
     ra = noisy_run(a, wind, 1.0, 60, seed=5, p_valid=0.7)
     rb = noisy_run(b, wind, 1.0, 60, seed=5, p_valid=0.7)
     np.testing.assert_allclose(np.array(ra), np.array(rb), rtol=1e-12, atol=1e-12)
@@ -40,7 +46,7 @@ def test_converges_to_a_constant_wind() -> None:
     """σ = 1 m/s measurement noise at 10 Hz: every one of 50 drones is within 1 m/s of the
     true wind after 3 s (30 updates; measured 1.3 s) and stays there; steady RMS ~0.2 m/s."""
     n, wind = 50, np.array([6.0, -3.0])
-    est = WindEstimator(n, 0.1, q=0.01, r=1.0)
+    est = WindEstimator(n, 0.1, WindNoise(q=0.01, r=1.0))
     history = np.array(noisy_run(est, wind, 1.0, 300, seed=1))
     err = np.linalg.norm(history - wind, axis=2)  # (steps, n)
     assert err[0].max() > 1.0  # starts far away (a test that can fail)
@@ -52,7 +58,7 @@ def test_converges_to_a_constant_wind() -> None:
 
 
 def test_invalid_drones_only_predict() -> None:
-    est = WindEstimator(3, 0.5, q=0.04, r=1.0, p0=4.0)
+    est = WindEstimator(3, 0.5, WindNoise(q=0.04, r=1.0, p0=4.0))
     valid = np.array([True, False, True])
     for _ in range(10):
         est.update(np.full((3, 2), 5.0), np.zeros((3, 2)), valid)
@@ -63,7 +69,7 @@ def test_invalid_drones_only_predict() -> None:
 
 
 def test_joseph_form_keeps_the_covariance_symmetric_positive() -> None:
-    est = WindEstimator(4, 0.02, q=1e-6, r=100.0, p0=1e6)  # badly scaled on purpose
+    est = WindEstimator(4, 0.02, WindNoise(q=1e-6, r=100.0, p0=1e6))  # badly scaled on purpose
     noisy_run(est, np.array([1.0, 1.0]), 10.0, 2000, seed=3)
     p = est.covariance
     np.testing.assert_allclose(p, np.swapaxes(p, 1, 2), rtol=0, atol=1e-15)
@@ -73,24 +79,32 @@ def test_joseph_form_keeps_the_covariance_symmetric_positive() -> None:
 def test_crab_angle_from_the_estimate() -> None:
     """Converged on a wind from the east (w = (-8, 0)): a 12 m/s ground track to the north
     needs the nose atan(8/12) = 33.7° east of north (crab -33.7°)."""
-    est = WindEstimator(2, 0.1, q=0.01, r=0.25)
+    est = WindEstimator(2, 0.1, WindNoise(q=0.01, r=0.25))
     noisy_run(est, np.array([-8.0, 0.0]), 0.5, 200, seed=9)
     crab = est.crab_angle_rad(np.full(2, math.pi / 2), np.full(2, 12.0))
     np.testing.assert_allclose(crab, -math.atan(8 / 12), atol=math.radians(2.0))
 
 
 def test_same_inputs_same_outputs() -> None:
-    a = noisy_run(WindEstimator(5, 0.1, 0.01, 1.0), np.array([1.0, 2.0]), 1.0, 50, seed=4)
-    b = noisy_run(WindEstimator(5, 0.1, 0.01, 1.0), np.array([1.0, 2.0]), 1.0, 50, seed=4)
+    a = noisy_run(
+        WindEstimator(5, 0.1, WindNoise(q=0.01, r=1.0)), np.array([1.0, 2.0]), 1.0, 50, seed=4
+    )
+    b = noisy_run(
+        WindEstimator(5, 0.1, WindNoise(q=0.01, r=1.0)), np.array([1.0, 2.0]), 1.0, 50, seed=4
+    )
     np.testing.assert_array_equal(np.array(a), np.array(b))
 
 
 def test_bad_configuration_and_shapes() -> None:
-    with pytest.raises(ValueError, match="q"):
-        WindEstimator(3, 0.1, q=0.0, r=1.0)
-    with pytest.raises(ValueError, match="n"):
-        WindEstimator(0, 0.1, q=0.1, r=1.0)
-    est = WindEstimator(3, 0.1, q=0.1, r=1.0)
+    with pytest.raises(ValueError, match=r"WindNoise q = 0\.0"):
+        WindEstimator(3, 0.1, WindNoise(q=0.0, r=1.0))
+    with pytest.raises(ValueError, match="p0_scale = nan"):
+        WindNoise(q=0.1, r=1.0, p0_scale=float("nan"))
+    with pytest.raises(ValueError, match="WindEstimator n = 0"):
+        WindEstimator(0, 0.1, WindNoise(q=0.1, r=1.0))
+    with pytest.raises(ValueError, match=r"ScaledWindEstimator dt_s = -0\.1"):
+        ScaledWindEstimator(3, -0.1, WindNoise(q=0.1, r=1.0))
+    est = WindEstimator(3, 0.1, WindNoise(q=0.1, r=1.0))
     with pytest.raises(ValueError, match="n = 3"):
         est.update(np.zeros((2, 2)), np.zeros((2, 2)))
 
