@@ -244,7 +244,7 @@ class PhysicsPlant:
         geofence: bool = True,
         neighbour_guard: bool = True,
     ) -> None:
-        pc = spec.physics
+        pc = spec.stages.physics
         (self._ap_every,) = check_rates(pc.physics_hz, pc.autopilot_hz)
         self._spec = spec
         self._n = n = spec.fleet.n
@@ -258,14 +258,14 @@ class PhysicsPlant:
         airframes = [load_airframe(m) for m in spec.fleet.model]
         bodies = DroneBodies.of(airframes)
         self._obstacle = ObstacleGuard(spec.area.obstacles, bodies, enabled=obstacle_guard)
-        gnss = gnss_params_from_config(spec.gnss)
+        gnss = gnss_params_from_config(spec.stages.gnss)
         self._fence = Geofence(spec.area.polygon, bodies, gnss.total_sigma_m, enabled=geofence)
         self._nbr = NeighbourGuard(bodies, gnss.total_sigma_m, enabled=neighbour_guard)
         # The bodies fly the drawn airframes; guards, cascades and the estimator the nominal.
         self.mismatch = Mismatch.draw(airframes, float(pc.model_mismatch), int(spec.seed))
         self._swarm = self._spawn(airframes, bodies.half_span_m, gnss)
         self._wind: WindField = wind_from_config(
-            spec.wind,
+            spec.stages.wind,
             rng=rng_for(int(spec.seed), Stream.WIND),
             altitude_m=float(spec.altitude_m),
             dt_s=1.0 / self.autopilot_hz,
@@ -273,7 +273,7 @@ class PhysicsPlant:
         # A steady uniform field is sampled once (the hot loop then skips the call).
         self._wind_steady = isinstance(self._wind, ConstantWind | NoWind)
         self._link = Telemetry(
-            spec.link, n, self.physics_hz, spec.tick_s, int(spec.seed),
+            spec.stages.link, n, self.physics_hz, spec.tick_s, int(spec.seed),
             np.asarray(spec.start_heading_rad, dtype=np.float64), float(spec.altitude_m),
             timeout_s=self._nav.timeout_s, relay=self._nbr.enabled,
         )  # fmt: skip
@@ -301,7 +301,11 @@ class PhysicsPlant:
         rate = gnss.rate_hz
         period = 1.0 / self.autopilot_hz if rate is None else 1.0 / rate
         self._ap = Autopilots(
-            spec.fleet, airframes, self.autopilot_hz, spec.autopilot.crab_compensation, period
+            spec.fleet,
+            airframes,
+            self.autopilot_hz,
+            spec.stages.autopilot.crab_compensation,
+            period,
         )
         swarm = MultirotorSwarm(
             self._world,
@@ -310,7 +314,7 @@ class PhysicsPlant:
             start_yaw_rad=spec.start_heading_rad,
             battery_wh=spec.fleet.battery_wh,
             initial_rotor_speed_radps=self._ap.rotor_cmd.copy(),
-            ground_effect=spec.physics.ground_effect,
+            ground_effect=spec.stages.physics.ground_effect,
             aero_every=self._ap_every,
         )
         self.mismatch.apply_body_masses(self._world.cid, swarm.body_ids)
@@ -351,7 +355,7 @@ class PhysicsPlant:
         Each guard defaults to the scenario's ``autopilot.obstacle_guard``,
         ``autopilot.geofence`` and ``autopilot.neighbour_guard`` (True if absent).
         """
-        ac = spec.autopilot
+        ac = spec.stages.autopilot
         if obstacle_guard is None:
             obstacle_guard = ac.obstacle_guard
         if geofence is None:

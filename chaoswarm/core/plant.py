@@ -128,6 +128,18 @@ class Event:
 
 
 @dataclass(frozen=True, slots=True)
+class PhysicsStages:
+    """The physics plant's own tables: ``[physics]``, ``[wind]``, ``[gnss]``, ``[link]`` and
+    ``[autopilot]`` of the scenario (the grid plant reads none of them)."""
+
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    wind: WindConfig = field(default_factory=WindConfig)
+    gnss: GnssConfig = field(default_factory=GnssConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
+
+
+@dataclass(frozen=True, slots=True)
 class PlantSpec:
     """Everything a plant needs to start a mission: the draw of one trial and the plant's config.
 
@@ -143,12 +155,8 @@ class PlantSpec:
     altitude_m: float  #: commanded search altitude above ground
     tick_s: float  #: the mission tick (one :meth:`Plant.step`)
     redirect_window_s: float  #: θ's t_r at launch: the window a redirect must reach a drone in
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    wind: WindConfig = field(default_factory=WindConfig)
-    gnss: GnssConfig = field(default_factory=GnssConfig)
-    link: LinkConfig = field(default_factory=LinkConfig)
-    autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
-    faults: tuple[FaultConfig, ...] = ()
+    stages: PhysicsStages = field(default_factory=PhysicsStages)
+    faults: tuple[FaultConfig, ...] = ()  #: both plants fly them
 
 
 @runtime_checkable

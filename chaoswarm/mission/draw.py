@@ -18,7 +18,7 @@ from chaoswarm.algorithm.territory import CoverageGrid, Territory
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.fleet import Fleet
 from chaoswarm.core.geometry import Obstacles
-from chaoswarm.core.plant import PlantSpec
+from chaoswarm.core.plant import PhysicsStages, PlantSpec
 from chaoswarm.core.rng import Stream, rng_for
 from chaoswarm.mission.scenario import RandomObstacles, Scenario
 
@@ -47,11 +47,7 @@ class MissionSetup:
             altitude_m=float(self.altitude_m),
             tick_s=float(sc.mission.tick_s),
             redirect_window_s=float(sc.params.t_r_s),
-            physics=sc.physics,
-            wind=sc.wind,
-            gnss=sc.gnss,
-            link=sc.link,
-            autopilot=sc.autopilot,
+            stages=PhysicsStages(sc.physics, sc.wind, sc.gnss, sc.link, sc.autopilot),
             faults=sc.faults,
         )
 
