@@ -609,8 +609,8 @@ class ObstacleGuard(_Guard):
         self.cx = np.ascontiguousarray(self.center_m[:, 0])  # contiguous for the hot loop
         self.cy = np.ascontiguousarray(self.center_m[:, 1])
         self.radius_m = np.asarray(obstacles.radius_m, dtype=np.float64).reshape(-1)
-        #: (n, m) the disc as the airframe's centre sees it
         half_span = np.asarray(bodies.half_span_m, dtype=np.float64)
+        #: (n, m) the disc as the airframe's centre sees it
         self.guard_r = self.radius_m[None, :] + half_span[:, None] + GUARD_MARGIN_M
         # the same operands as Python floats, for the scalar scan of a few (drone, disc) pairs
         self._rows = (self.cx.tolist(), self.cy.tolist(), self.guard_r.tolist())

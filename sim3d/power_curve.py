@@ -29,7 +29,7 @@ from chaoswarm.core.config import GnssPreset
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import Stream, rng_for
 
-from .flight_test import START_ALT_M, _fly, designed_gains
+from .flight_test import _PHASES, START_ALT_M, _fly, designed_gains
 from .gnss import GnssReceiver
 from .gnss import preset as gnss_preset
 from .vehicle_adapter import vehicle_params
@@ -75,15 +75,16 @@ def default_speeds(model: str, n: int = 9) -> tuple[float, ...]:
 class _Constant:
     """A flight-test schedule that holds one altitude and one east speed."""
 
-    # the phase names a flight-test trace records (all 0: one phase)
-    hover = alt_small = alt_big = vel_small = vel_zero = vel_big = end = 0.0
-
     def __init__(self, v_mps: float) -> None:
         self.z0 = START_ALT_M
         self._v = v_mps
 
     def command(self, t: float) -> tuple[float, float]:
         return self.z0, self._v
+
+    def phases(self) -> dict[str, float]:
+        """The phase names a flight-test trace records, all from 0 s (one phase)."""
+        return dict.fromkeys(_PHASES, 0.0)
 
 
 def power_curve(
