@@ -187,6 +187,47 @@ def test_the_check_screen_skips_no_return(returned, monkeypatch) -> None:
     assert every_tick.deterministic_json() == res.deterministic_json()
 
 
+def test_the_path_free_bound_sends_home_on_the_same_tick(tmp_path: Path, monkeypatch) -> None:
+    """The calm-air bound (the longest way home there is: ~5 km here, ~75 Wh) answers the
+    early checks of a 120 Wh mission without a path; with it off and the exact check run
+    every tick, the mission is the same."""
+    import chaoswarm.mission.homing as homing
+
+    sc = _scenario(tmp_path, duration=900.0, battery=120.0, extra="tick_s = 0.5")
+    res = run_mission(sc)
+    assert res.summary()["drones_returned"] == 3
+    answered = []
+    bound = homing.Homing._clear_by_bound
+
+    def spy(self, obs):
+        answered.append(bound(self, obs))
+        return answered[-1]
+
+    monkeypatch.setattr(homing.Homing, "_clear_by_bound", spy)
+    assert run_mission(sc).deterministic_json() == res.deterministic_json()
+    assert any(answered) and not all(answered)  # early checks by the bound, late ones exact
+    monkeypatch.setattr(homing.Homing, "_clear_by_bound", lambda self, obs: False)
+    monkeypatch.setattr(homing, "CHECK_MAX_GAP_S", 0.0)
+    assert run_mission(sc).deterministic_json() == res.deterministic_json()
+
+
+def test_paths_home_are_built_only_when_a_check_needs_them(tmp_path: Path, monkeypatch) -> None:
+    import chaoswarm.mission.homing as homing
+
+    built = []
+    init = homing.HomePaths.__init__
+
+    def spy(self, *a, **k):
+        built.append(1)
+        init(self, *a, **k)
+
+    monkeypatch.setattr(homing.HomePaths, "__init__", spy)
+    run_mission(_scenario(tmp_path, duration=60.0, battery=593.0))  # far from the reserve
+    assert built == []
+    run_mission(_scenario(tmp_path, battery=16.0))  # goes home: one field, built once
+    assert built == [1]
+
+
 def test_without_return_drones_run_empty(tmp_path: Path) -> None:
     res = run_mission(_scenario(tmp_path, extra="return_to_launch = false"))
     s = res.summary()

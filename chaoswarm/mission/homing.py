@@ -14,7 +14,9 @@ command. The formulas and the margin are in docs/sar.md, "Return to launch".
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import functools
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,6 +81,13 @@ class ReturnLeg:
     power_w: NDArray[np.float64]  #: electrical power at that air speed, W
 
 
+@functools.lru_cache(maxsize=64)
+def _max_range_speed_mps(model: PowerModel) -> float:
+    """The model's maximum-range speed, m/s (a pure function of the frozen model: searched
+    once per airframe, not once per drone and mission)."""
+    return model.max_range_speed_mps()
+
+
 class HomeEnergy:
     """The energy a drone needs to fly home and land, from its airframe's power model.
 
@@ -133,7 +142,7 @@ class HomeEnergy:
         self.approach_tau_s, self.land_radius_m = float(approach_tau_s), float(land_radius_m)
         self.approach_decel_mps2 = float(approach_decel_mps2)
         self._power = FleetPower(models, self.max_speed_mps)
-        best = {m.name: m.max_range_speed_mps() for m in models}
+        best = {m.name: _max_range_speed_mps(m) for m in models}
         #: (n,) return air speed V_a, m/s
         self.airspeed_mps = np.minimum([best[m.name] for m in models], self.max_speed_mps)
         self.hover_w = self._power.electric_power_w(np.zeros(len(models)))  #: (n,) P(0), W
@@ -301,7 +310,14 @@ class Homing:
     energy
         The energy-to-home prediction.
     paths
-        The way home from anywhere (its ``home_m``: the reported positions at t = 0).
+        The way home from anywhere (its ``home_m``: the reported positions at t = 0), or
+        a function that builds it when it is first needed.
+    home_m
+        (n, 2) the home points, m (``paths.home_m``).
+    path_bound_m
+        An upper bound on the path length home from anywhere less the straight distance,
+        m (None: always ask the paths). While even a flight that long leaves every
+        searching drone above its reserve, the check needs no path (:meth:`_clear_by_bound`).
     altitude_m
         Search altitude, m (the height the descent starts from).
     reserve
@@ -318,20 +334,27 @@ class Homing:
         self,
         fleet: Fleet,
         energy: HomeEnergy,
-        paths: HomePaths,
+        paths: HomePaths | Callable[[], HomePaths],
         altitude_m: float,
         *,
         reserve: float,
         return_to_launch: bool,
         stop_at_coverage: float | None,
         land_radius_m: float = LAND_RADIUS_M,
+        home_m: NDArray[np.float64] | None = None,
+        path_bound_m: float | None = None,
     ) -> None:
         n = fleet.n
         self.battery_wh = fleet.battery_wh.copy()
         self.reserve_wh = reserve * self.battery_wh  #: (n,) the reserve, Wh
         self.reserve = float(reserve)
         self.energy = energy
-        self.paths = paths
+        self._paths = paths if isinstance(paths, HomePaths) else None
+        self._build_paths = None if isinstance(paths, HomePaths) else paths
+        if home_m is None and self._paths is not None:
+            home_m = self._paths.home_m
+        self.home_m = None if home_m is None else np.asarray(home_m, dtype=np.float64)
+        self.path_bound_m = path_bound_m
         self.altitude_m = float(altitude_m)
         self.return_to_launch = bool(return_to_launch)
         self.stop_at_coverage = stop_at_coverage
@@ -365,13 +388,31 @@ class Homing:
             fleet.max_turn_rate_radps,
             land_radius_m=land_radius_m,
         )
-        paths = HomePaths(clear_cells(grid), grid.origin_m, grid.cell_size_m, obs0.pos_m)
+        home = np.array(obs0.pos_m, dtype=np.float64)
+
+        def paths() -> HomePaths:
+            return HomePaths(clear_cells(grid), grid.origin_m, grid.cell_size_m, home)
+
+        # A shortest path visits a node (a free cell, or a home cell) at most once, each step
+        # at most a diagonal; the drone is at most 1.5 diagonals from the first node's centre,
+        # and that cell at most the grid's diagonal from home.
+        diag_m = math.sqrt(2.0) * grid.cell_size_m
+        bound_m = (grid.n_free + fleet.n + 1.5) * diag_m + math.hypot(grid.nx, grid.ny) * diag_m
         return cls(
             fleet, energy, paths, altitude_m,
             reserve=mission.battery_reserve, return_to_launch=mission.return_to_launch,
             stop_at_coverage=mission.stop_at_coverage,
-            land_radius_m=land_radius_m,
+            land_radius_m=land_radius_m, home_m=home, path_bound_m=bound_m,
         )  # fmt: skip
+
+    @property
+    def paths(self) -> HomePaths:
+        """The way home (built on first use: a mission whose batteries never come near the
+        reserve never needs it)."""
+        if self._paths is None:
+            assert self._build_paths is not None
+            self._paths = self._build_paths()
+        return self._paths
 
     # -- per tick ------------------------------------------------------------------------
     def ended(self, obs: Observation, true_coverage: float) -> bool:
@@ -424,12 +465,40 @@ class Homing:
         due = obs.t_s >= self._next_check_s and self._n_search > 0
         if not (due or moving):
             return
-        d_m, track = self._home_vector(obs)
         if moving:
+            d_m, track = self._home_vector(obs)
             slow = (d_m < self.land_radius_m) & (obs.speed_mps < LAND_MAX_SPEED_MPS)
             phase[(phase == RETURNING) & slow] = LANDING
-        if due:
+        if due and not self._clear_by_bound(obs):
+            d_m, track = self._home_vector(obs)
             self._check_reserve(obs, d_m, track)
+
+    def _clear_by_bound(self, obs: Observation) -> bool:
+        """True (and the next check scheduled) when no searching drone can have reached its
+        reserve even flying home the longest way there is, in calm air (no wind estimate).
+
+        Then the exact check would send nobody home, and the next check, scheduled from
+        this smaller slack with the largest power the drones can draw, comes no later than
+        the exact check's would: the tick a drone is sent home is the same.
+        """
+        if self.path_bound_m is None or self.home_m is None or obs.wind_est_mps is not None:
+            return False
+        pos = np.nan_to_num(np.asarray(obs.pos_m, dtype=np.float64), nan=0.0)
+        d_home = self.home_m - pos
+        d_ub = np.hypot(d_home[:, 0], d_home[:, 1]) + self.path_bound_m
+        e = self.energy
+        leg = e.leg(d_ub, np.zeros(d_ub.shape), None, self.altitude_m)
+        # 1e-6: the bound leg's power is P(V_a) to a few ulps of the exact leg's P(|g u|)
+        slack = self.battery_wh - obs.energy_wh - (1.0 + 1e-6) * leg.energy_wh - self.reserve_wh
+        searching = self.phase == SEARCHING
+        if not np.all(slack[searching] > 0.0):
+            return False
+        rate_whps = (
+            e.bound_w + (1.0 + e.margin) * e.bound_w * e.max_speed_mps / leg.ground_speed_mps
+        ) / 3600.0
+        gap = float(np.min(0.5 * slack[searching] / rate_whps[searching], initial=CHECK_MAX_GAP_S))
+        self._next_check_s = obs.t_s + gap
+        return True
 
     def _recount(self) -> None:
         self._n_search = int(np.count_nonzero(self.phase == SEARCHING))
