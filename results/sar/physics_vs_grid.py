@@ -27,9 +27,9 @@ METRICS = {
     "POD at 20 min (pp)": lambda r: 100 * _at(r.get("pod_series", ""), 1200.0),
     "POD at 30 min (pp)": lambda r: 100 * _at(r.get("pod_series", ""), 1800.0),
     "people found": lambda r: _f(r.get("targets_found")),
-    "energy left (% of battery)": lambda r: 100
-    * _f(r.get("energy_left_wh"))
-    / _f(r.get("battery_wh")),
+    "energy left (% of battery)": lambda r: (
+        100 * _f(r.get("energy_left_wh")) / _f(r.get("battery_wh"))
+    ),
 }
 
 
