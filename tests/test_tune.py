@@ -228,8 +228,8 @@ def test_a_different_setup_in_the_same_folder_is_refused(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "needle"),
     [
-        (["--objective", "time_to_90"], "issue #13"),
-        (["--objective", "pod"], "issue #13"),
+        (["--objective", "time_to_90"], "mission.duration_s = 3.0"),
+        (["--objective", "pod"], "targets.count = 0"),
         (["--objective", "nope"], "--objective"),
         (["--budget", "0"], "--budget"),
         (["--mode", "fixed"], "--mode"),

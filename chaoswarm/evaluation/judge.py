@@ -1,12 +1,16 @@
 """Held-out judgement of a rule table: paired trials per map, MWU per map, Holm across maps.
 
 Input: for each map, K paired values (adaptive, fixed) of the objective (true coverage
-at the scenario's end, a fraction). Output (docs/adaptation.md):
+or POD at the end, fractions; or a time to coverage, seconds: chaoswarm.evaluation.objectives).
+Output (docs/adaptation.md):
 
-* per map: the mean paired difference Δ (percentage points), the two-sided Mann–Whitney
-  p of adaptive against fixed (:func:`~chaoswarm.evaluation.stats.mann_whitney`), its
-  Holm-adjusted p across the maps (:func:`~chaoswarm.evaluation.stats.holm`) and
-  Vargha–Delaney A12;
+* per map: the mean paired difference Δ (``scale`` × the values' difference, oriented so
+  that Δ > 0 is adaptive better: percentage points for fractions, seconds for times), the
+  two-sided Mann–Whitney p of adaptive against fixed
+  (:func:`~chaoswarm.evaluation.stats.mann_whitney`), its Holm-adjusted p across the maps
+  (:func:`~chaoswarm.evaluation.stats.holm`) and Vargha–Delaney A12 (the probability that
+  adaptive is better than fixed in a random pair: larger, or with ``higher_is_better``
+  False, smaller);
 * overall: Δ = the mean of the per-map Δ, with a 95 % t-interval over the maps (the map
   is the unit: the question is about maps not seen, so the spread between maps is the
   error that counts), p of the Wilcoxon signed-rank test of the per-map Δ against 0,
@@ -28,7 +32,7 @@ from chaoswarm.evaluation.stats import holm, mann_whitney, mean_ci, vargha_delan
 
 @dataclass(frozen=True, slots=True)
 class MapVerdict:
-    """One map's paired comparison (Δ in percentage points)."""
+    """One map's paired comparison (means in the values' units, Δ in the judgement's unit)."""
 
     name: str
     n: int
@@ -79,8 +83,17 @@ class Judgement:
         }
 
 
-def judge(pairs: Mapping[str, Sequence[tuple[float, float]]]) -> Judgement:
-    """Judge adaptive against fixed from ``map name -> [(adaptive, fixed), ...]`` (fractions).
+def judge(
+    pairs: Mapping[str, Sequence[tuple[float, float]]],
+    *,
+    scale: float = 100.0,
+    higher_is_better: bool = True,
+) -> Judgement:
+    """Judge adaptive against fixed from ``map name -> [(adaptive, fixed), ...]``.
+
+    ``scale`` turns a difference of values into the unit of Δ (100: fractions to pp; 1:
+    seconds stay seconds); with ``higher_is_better`` False, Δ = scale × (fixed − adaptive)
+    and A12 = P(adaptive < fixed) (a time: shorter is better).
 
     Raises
     ------
@@ -98,16 +111,17 @@ def judge(pairs: Mapping[str, Sequence[tuple[float, float]]]) -> Judgement:
         per.append((name, arr[:, 0], arr[:, 1]))
     ps = [mann_whitney(a, f).p for _, a, f in per]
     adj = holm(ps)
+    sign = 1.0 if higher_is_better else -1.0
     verdicts = tuple(
         MapVerdict(
             name=name,
             n=int(a.size),
             adaptive_mean=float(a.mean()),
             fixed_mean=float(f.mean()),
-            delta_pp=100.0 * float(np.mean(a - f)),
+            delta_pp=sign * scale * float(np.mean(a - f)),
             p=float(p),
             p_holm=float(q),
-            a12=float(vargha_delaney_a12(a, f)),
+            a12=float(vargha_delaney_a12(a, f) if higher_is_better else vargha_delaney_a12(f, a)),
         )
         for (name, a, f), p, q in zip(per, ps, adj, strict=True)
     )

@@ -9,9 +9,11 @@ with (docs/adaptation.md)
 * α in [0.10, 0.90] and T_adapt in [2, 10] s by 0.5 s (Table 2's α = 0.35 and T_adapt = 5 s
   in the middle); the eq. (4) cap and the composition cap stay the default's.
 
-The objective is the mean paired difference adaptive − fixed of the true coverage at the
-scenario's end over the training maps and K paired trials each (trial k of a map flies
-the seed ``trial_seed(map.seed, k)`` in both modes). The fixed runs do not depend on the
+The objective (``--objective``, :mod:`chaoswarm.evaluation.objectives`) is a mean paired
+difference, adaptive against fixed, over the training maps and K paired trials each (trial
+k of a map flies the seed ``trial_seed(map.seed, k)`` in both modes): true coverage at the
+end (pp), time to 90 % true coverage (s, censored at duration_s) or POD at the end (pp),
+always oriented so that the study maximises it. The fixed runs do not depend on the
 rules: they are run once and cached. Every mission is one row of a
 :class:`~chaoswarm.evaluation.executor.ResultStore` in ``DIR/runs`` keyed by the rules'
 fingerprint, the map's fingerprint and k, so a mission is never flown twice.
@@ -49,13 +51,12 @@ from chaoswarm.evaluation.executor import (
     run_tasks,
 )
 from chaoswarm.evaluation.judge import Judgement, judge
+from chaoswarm.evaluation.objectives import OBJECTIVES, Objective, mission_row
+from chaoswarm.evaluation.objectives import objective as _objective_of
 from chaoswarm.mission.scenario import PlantKind, Scenario
 
 log = logging.getLogger(__name__)
 
-#: Objectives that exist; the others the issue names wait for whole missions (issue #13).
-OBJECTIVES = ("coverage",)
-FUTURE_OBJECTIVES = ("time_to_90", "pod")
 #: Modes whose rules the tuner learns.
 RULE_MODES = ("adaptive", "adaptive_local")
 #: Search ranges (docs/adaptation.md).
@@ -72,15 +73,7 @@ NINE = tuple(range(1, 10))
 
 def check_objective(name: str) -> str:
     """``name`` if it is an objective the tuner computes, else one clear ScenarioError."""
-    if name in OBJECTIVES:
-        return name
-    if name in FUTURE_OBJECTIVES:
-        raise ScenarioError(
-            "--objective",
-            name,
-            "coverage (time_to_90 and pod need whole missions, issue #13, not built yet)",
-        )
-    raise ScenarioError("--objective", name, f"one of {', '.join(OBJECTIVES)}")
+    return _objective_of(name).name
 
 
 def check_mode(name: str) -> Mode:
@@ -191,11 +184,11 @@ class MissionTask:
 
 
 def run_mission_task(task: MissionTask) -> dict[str, Any]:
-    """Executor task: fly one mission; the row holds true coverage and the rule firings."""
+    """Executor task: fly one mission; the row holds every objective's fields
+    (:func:`~chaoswarm.evaluation.objectives.mission_row`) and the rule firings."""
     from chaoswarm.mission.loop import run_mission
 
     r = run_mission(task.scenario, mode=task.mode, seed=task.seed, plant=task.plant)
-    true = float(r.extra.get("true_coverage", r.coverage))  # the grid's claim is the truth
     fired = {n: 0 for n in NINE}
     for e in r.events:
         if e.kind == "rule":
@@ -203,7 +196,7 @@ def run_mission_task(task: MissionTask) -> dict[str, Any]:
             if n in fired:
                 fired[n] += 1
     return {
-        "true_coverage": true,
+        **mission_row(r, task.scenario.mission.duration_s),
         "claimed_coverage": float(r.coverage),
         **{f"fired_r{n}": c for n, c in fired.items()},
     }
@@ -241,6 +234,7 @@ def _tasks(
 class TuneResult:
     """What ``tune-rules`` reports: best table, train and held-out verdicts, the study."""
 
+    objective: Objective
     best: RuleSet
     best_params: dict[str, float]
     best_value_pp: float
@@ -265,6 +259,8 @@ class TuneResult:
 
         gap = None if self.heldout is None else self.train.delta_pp - self.heldout.delta_pp
         return {
+            "objective": self.objective.name,
+            "unit": self.objective.unit,  #: of every delta_pp, ci95_pp, objective_pp and gap
             "best": {
                 "trial": self.best_trial,
                 "objective_pp": self.best_value_pp,
@@ -342,14 +338,16 @@ class _Lock:
         self.fh.close()
 
 
-def _objective_pp(rows: Sequence[Mapping[str, Any]], fixed: Mapping[str, float]) -> float | None:
-    """Mean paired difference in pp, or None when a mission failed."""
+def _objective_value(
+    rows: Sequence[Mapping[str, Any]], fixed: Mapping[str, float], obj: Objective
+) -> float | None:
+    """Mean paired difference in the objective's unit, or None when a mission failed."""
     diffs = []
     for r in rows:
         if r.get("status") != STATUS_OK:
             return None
-        diffs.append(r["true_coverage"] - fixed[_pair_key(r["key"])])
-    return 100.0 * sum(diffs) / len(diffs)
+        diffs.append(obj.diff(obj.value(r), fixed[_pair_key(r["key"])]))
+    return sum(diffs) / len(diffs)
 
 
 def _pair_key(key: str) -> str:
@@ -368,7 +366,7 @@ class Tuner:
         trials_per_map: int = 4,
         mode: Mode = Mode.ADAPTIVE,
         plant: PlantKind | None = None,
-        objective: str = "coverage",
+        objective: str | Objective = "coverage",
         seed: int = 0,
         jobs: int | None = None,
         scheduler: str | None = None,
@@ -376,9 +374,11 @@ class Tuner:
         batch: int | None = None,
         progress: bool = False,
     ) -> None:
-        check_objective(objective)
+        self.obj = objective if isinstance(objective, Objective) else _objective_of(objective)
         if not train:
             raise ScenarioError("TRAIN", [], "at least one training map")
+        for sc in train:  # before any work: a map that cannot give the objective
+            self.obj.check(sc)
         if (
             isinstance(trials_per_map, bool)
             or not isinstance(trials_per_map, int)
@@ -393,7 +393,6 @@ class Tuner:
         self.k = trials_per_map
         self.mode = mode
         self.plant = plant or train[0].mission.plant
-        self.objective = objective
         self.seed = seed
         self.exec = {
             "jobs": jobs,
@@ -403,7 +402,7 @@ class Tuner:
         workers = 1 if scheduler is None and jobs == 1 else max(2, jobs or os.cpu_count() or 1)
         self.batch = batch or (1 if workers == 1 else 4 * workers)
         self.progress = progress
-        self.cfg = _config(self.train, self.k, mode, self.plant, objective, seed)
+        self.cfg = _config(self.train, self.k, mode, self.plant, self.obj.name, seed)
 
     # -- missions --------------------------------------------------------------------
     def _run(self, tasks: list[MissionTask], desc: str) -> list[dict[str, Any]]:
@@ -424,7 +423,7 @@ class Tuner:
             raise ScenarioError(
                 "fixed run", bad[0]["key"], f"a mission that flies ({bad[0].get('error')})"
             )
-        return {_pair_key(r["key"]): float(r["true_coverage"]) for r in rows}
+        return {_pair_key(r["key"]): self.obj.value(r) for r in rows}
 
     def _pairs(
         self, maps: Sequence[Scenario], k: int, rs: RuleSet
@@ -439,10 +438,14 @@ class Tuner:
                 raise ScenarioError("mission", r["key"], f"a mission that flies ({r.get('error')})")
             pk = _pair_key(r["key"])
             mk = pk.split("/")[0].removeprefix("map=")
-            by_map[name_of[mk]].append((float(r["true_coverage"]), fixed[pk]))
+            by_map[name_of[mk]].append((self.obj.value(r), fixed[pk]))
             for n in NINE:
                 fired[f"r{n}"] += r[f"fired_r{n}"] / len(rows)
         return by_map, fired
+
+    def judge(self, pairs: Mapping[str, Sequence[tuple[float, float]]]) -> Judgement:
+        """:func:`~chaoswarm.evaluation.judge.judge` of paired values of this objective."""
+        return judge(pairs, scale=self.obj.scale, higher_is_better=self.obj.higher_is_better)
 
     # -- the study -------------------------------------------------------------------
     def _study(self) -> Any:
@@ -510,7 +513,7 @@ class Tuner:
                 rows = [
                     by_key[t.key] for t in _tasks(self.train, self.k, rs, self.mode, self.plant)
                 ]
-                value = _objective_pp(rows, fixed)
+                value = _objective_value(rows, fixed, self.obj)
                 trial.set_user_attr("rules_fingerprint", rs.fingerprint())
                 if value is None:
                     failures += 1
@@ -540,6 +543,8 @@ class Tuner:
         clash = [s.name for s in heldout if _map_key(s) in train_keys]
         if clash:
             raise ScenarioError("--heldout", clash, "maps the tuner never trains on")
+        for sc in heldout:
+            self.obj.check(sc)
         preflight(jobs=self.exec["jobs"], scheduler=self.exec["scheduler"],
                   timeout_s=self.exec["scheduler_timeout_s"])  # fmt: skip
         from chaoswarm.evaluation.experiment import validate_draws
@@ -565,15 +570,16 @@ class Tuner:
             if heldout:
                 ho_pairs, f_ho = self._pairs(heldout, heldout_trials, best)
                 ho_def_pairs, _ = self._pairs(heldout, heldout_trials, default_rules())
-                ho, ho_default = judge(ho_pairs), judge(ho_def_pairs)
+                ho, ho_default = self.judge(ho_pairs), self.judge(ho_def_pairs)
             result = TuneResult(
+                objective=self.obj,
                 best=best,
                 best_params=dict(best_t.params),
                 best_value_pp=float(best_t.value),
                 best_trial=best_t.number,
                 default_value_pp=None if default_t is None else float(default_t.value),
-                train=judge(train),
-                train_default=judge(train_default),
+                train=self.judge(train),
+                train_default=self.judge(train_default),
                 heldout=ho,
                 heldout_default=ho_default,
                 firings={"train": f_train, "heldout": f_ho},
@@ -594,6 +600,7 @@ def judge_rules(
     trials: int = 10,
     mode: Mode = Mode.ADAPTIVE,
     plant: PlantKind | None = None,
+    objective: str | Objective = "coverage",
     jobs: int | None = None,
     scheduler: str | None = None,
     progress: bool = False,
@@ -601,10 +608,10 @@ def judge_rules(
     """Judge rule tables against fixed on ``maps`` (no study): name -> (verdict, firings).
 
     The missions are cached in ``out_dir/runs`` like a study's, so a rerun flies only
-    what is missing.
+    what is missing; one set of missions serves every objective (each row holds them all).
     """
     t = Tuner(list(maps), out_dir, trials_per_map=trials, mode=mode, plant=plant, jobs=jobs,
-              scheduler=scheduler, progress=progress)  # fmt: skip
+              scheduler=scheduler, progress=progress, objective=objective)  # fmt: skip
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     with _Lock(Path(out_dir)):
         t.store = ResultStore(
@@ -615,7 +622,7 @@ def judge_rules(
         out = {}
         for name, rs in tables.items():
             pairs, fired = t._pairs(maps, trials, rs)
-            out[name] = (judge(pairs), fired)
+            out[name] = (t.judge(pairs), fired)
     return out
 
 
@@ -641,20 +648,23 @@ def _fmt(v: float | None, f: str = ".2f") -> str:
     return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, f)
 
 
-def _verdict_lines(title: str, j: Judgement | None) -> list[str]:
+def _verdict_lines(title: str, j: Judgement | None, obj: Objective) -> list[str]:
     if j is None:
         return [f"**{title}**: no held-out maps given (--heldout).", ""]
+    u = obj.unit
+    per = "%" if u == "pp" else u  # the means: a percentage, or seconds
     lines = [
-        f"**{title}**: Δ = {_fmt(j.delta_pp)} pp (95 % CI {_fmt(j.lo_pp)} … {_fmt(j.hi_pp)}, "
+        f"**{title}**: Δ = {_fmt(j.delta_pp)} {u} (95 % CI {_fmt(j.lo_pp)} … {_fmt(j.hi_pp)}, "
         f"over {len(j.maps)} maps × paired trials, {j.n_pairs} pairs), Wilcoxon p = {_fmt(j.p, '.3g')}, "
         f"A12 = {_fmt(j.a12, '.3f')}; better on {j.wins}, worse on {j.losses} maps (Holm p < 0.05).",
         "",
-        "| map | n | adaptive % | fixed % | Δ pp | p | p (Holm) | A12 |",
+        f"| map | n | adaptive {per} | fixed {per} | Δ {u} | p | p (Holm) | A12 |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    k = 100.0 if u == "pp" else 1.0
     for m in j.maps:
         lines.append(
-            f"| {m.name} | {m.n} | {100 * m.adaptive_mean:.2f} | {100 * m.fixed_mean:.2f} | "
+            f"| {m.name} | {m.n} | {k * m.adaptive_mean:.2f} | {k * m.fixed_mean:.2f} | "
             f"{m.delta_pp:+.2f} | {m.p:.3g} | {m.p_holm:.3g} | {m.a12:.3f} |"
         )
     return [*lines, ""]
@@ -663,24 +673,27 @@ def _verdict_lines(title: str, j: Judgement | None) -> list[str]:
 def render_report(res: TuneResult) -> str:
     """report.md: the verdicts, the best table beside the default, history and importances."""
     d, b = params_of(default_rules()), params_of(res.best)
+    o, u = res.objective, res.objective.unit
     lines = [
         "# tune-rules",
         "",
         f"{res.trials} complete trials ({res.failed} failed, {res.added} added by the last run); "
-        f"best trial {res.best_trial}: objective {res.best_value_pp:+.3f} pp "
-        f"(default table, trial 0: {_fmt(res.default_value_pp, '+.3f')} pp).",
+        f"best trial {res.best_trial}: objective {res.best_value_pp:+.3f} {u} "
+        f"(default table, trial 0: {_fmt(res.default_value_pp, '+.3f')} {u}).",
         "",
-        "## Verdicts (true coverage at the end, adaptive − fixed)",
+        f"Objective `{o.name}`: {o.words}, {o.diff_words}, in {u} (larger is better for adaptive).",
         "",
-        *_verdict_lines("Best, train maps", res.train),
-        *_verdict_lines("Best, held-out maps", res.heldout),
-        *_verdict_lines("Default, train maps", res.train_default),
-        *_verdict_lines("Default, held-out maps", res.heldout_default),
+        f"## Verdicts ({o.words}, {o.diff_words})",
+        "",
+        *_verdict_lines("Best, train maps", res.train, o),
+        *_verdict_lines("Best, held-out maps", res.heldout, o),
+        *_verdict_lines("Default, train maps", res.train_default, o),
+        *_verdict_lines("Default, held-out maps", res.heldout_default, o),
     ]
     if res.heldout is not None:
         lines += [
             f"Overfitting (train − held-out Δ of the best table): "
-            f"{res.train.delta_pp - res.heldout.delta_pp:+.2f} pp.",
+            f"{res.train.delta_pp - res.heldout.delta_pp:+.2f} {u}.",
             "",
         ]
     lines += ["## Best table beside the default (config units)", "", "| parameter | default | best |",
@@ -698,7 +711,7 @@ def render_report(res: TuneResult) -> str:
         lines += [f"| {k} | {v:.3f} |" for k, v in res.importances.items()]
     else:
         lines.append("(too few trials)")
-    lines += ["", "## Optimisation history", "", "| trial | objective pp |", "|---|---|"]
+    lines += ["", "## Optimisation history", "", f"| trial | objective {u} |", "|---|---|"]
     lines += [f"| {n} | {v:+.3f} |" for n, v in res.history]
     return "\n".join(lines) + "\n"
 
@@ -730,7 +743,7 @@ def _plots(out: Path, res: TuneResult) -> None:
     ax.plot(xs, best, "-", label="best so far")
     ax.axhline(0.0, color="grey", lw=0.8)
     ax.set_xlabel("trial")
-    ax.set_ylabel("adaptive − fixed, pp")
+    ax.set_ylabel(f"{res.objective.name}: {res.objective.diff_words}, {res.objective.unit}")
     ax.legend()
     fig.tight_layout()
     save_figure_atomic(out / "history.png", fig, overwrite=True)
@@ -745,7 +758,6 @@ def _plots(out: Path, res: TuneResult) -> None:
 
 
 __all__ = [
-    "FUTURE_OBJECTIVES",
     "OBJECTIVES",
     "MissionTask",
     "TuneResult",

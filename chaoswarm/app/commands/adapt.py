@@ -98,7 +98,11 @@ def add_tune(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--mode", default="adaptive", help="adaptive | adaptive_local")
     p.add_argument("--plant", help="grid | physics (default: the first map's)")
-    p.add_argument("--objective", default="coverage", help="coverage (time_to_90, pod: issue #13)")
+    p.add_argument(
+        "--objective",
+        default="coverage",
+        help="coverage (pp) | time_to_90 (s, censored at duration_s) | pod (pp); docs/adaptation.md",
+    )
     p.add_argument("--seed", type=nonneg_int, default=0, help="TPE sampler seed")
     p.add_argument("--batch", type=pos_int, help="trials asked at once (default 4 per worker)")
     add_executor_options(p)
