@@ -303,7 +303,9 @@ def test_fixed_controller_never_changes_theta(profiles: list) -> None:
     assert [p for _, p in ctl.history] == [BASELINE] * (len(profiles) + 1)
 
 
-@pytest.mark.parametrize("mode", ["lawnmower", "lawnmower_static", "random", "levy", "frontier"])
+@pytest.mark.parametrize(
+    "mode", ["lawnmower", "lawnmower_static", "random", "random_search", "levy", "frontier"]
+)
 def test_baseline_modes_fly_a_fixed_theta(mode: str) -> None:
     ctl = make_controller(mode, alpha=0.9, t0_s=2.0)
     assert isinstance(ctl, FixedController) and ctl.history == [(2.0, BASELINE)]

@@ -259,7 +259,7 @@ def test_duration_end_with_a_big_battery(tmp_path: Path) -> None:
     assert res.duration_s == 20.0 and len(res.time_s) == 201
 
 
-@pytest.mark.parametrize("mode", ["lawnmower", "frontier", "random", "fixed"])
+@pytest.mark.parametrize("mode", ["lawnmower", "frontier", "random", "random_search", "fixed"])
 def test_baselines_and_fixed_re_spread_and_bring_everyone_home(tmp_path: Path, mode) -> None:
     res = run_mission(_scenario(tmp_path, mode=mode, battery=12.0))
     s = res.summary()

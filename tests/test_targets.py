@@ -427,13 +427,26 @@ def test_random_walk_never_beats_random_search(random_runs):
     strict=True,
     reason="measured (docs/sar.md): the random walk (5 s legs of 60 m = 1.5 swaths, three "
     "drones launched 20 m apart) lags 1 − e^(−C) by 17-43 points; at C = 1 its POD is "
-    "29-42 % against 63 %: it re-sweeps its own track and is no random search",
+    "29-42 % against 63 %: it re-sweeps its own track and is no random search (even a "
+    "billiard with random bounces stays 7-11 points under the curve; docs/sar.md)",
 )
 def test_random_walk_near_random_search(random_runs):
     # The fair tolerance: the lawnmower's 5 points, plus 3σ sampling of 3000 people.
     for c, pod in random_runs:
         koop = 1 - np.exp(-c)
         assert np.abs(pod - koop).max() <= 0.05 + 3 * math.sqrt(0.25 / 3000) + 3 * math.pi * 0.0025
+
+
+def test_random_billiard_follows_random_search():
+    # Koopman's law, 1 − e^(−C), for the searcher that can fly it: `random_search` (a random
+    # heading kept until the free area ends ahead). 1 km square (25 swaths across), 3 drones,
+    # C → 2. The lawnmower's 5 points, plus 3σ sampling of 5000 people (2.1 points) and the
+    # three launch discs found at t = 0 (3π 20² / 1 km², 0.4 points); measured 2.1-6.4.
+    tol = 0.05 + 3 * math.sqrt(0.25 / 5000) + 3 * math.pi * 20.0**2 / 1000.0**2
+    for seed in RANDOM_SEEDS:
+        c, pod = _c_pod("random_search", 1000.0, 5000, 1400.0, seed, tick_s=0.5)
+        assert c[-1] > 1.9
+        assert np.abs(pod - (1 - np.exp(-c))).max() <= tol
 
 
 def test_edges_band_is_two_scan_radii():

@@ -12,6 +12,11 @@ altitude commands, exactly like the chaotic engine. θ is ignored.
   re-plans.
 * ``random`` — a random walk: a uniform random heading held for ``leg_s`` seconds, a new
   one at once when the drone is blocked (Brownian-like search, the usual null model).
+* ``random_search`` — a random billiard: a uniform random heading, kept until the free area
+  ends within a look-ahead of the drone (a wall, a hole, an obstacle), then a new one drawn
+  until it points into free space: no timer, so the track is long straight chords, the
+  closest a drone comes to the independently scattered track of Koopman's random search
+  (its POD follows 1 − e^(−C); docs/sar.md).
 * ``levy`` — a Lévy walk (Viswanathan et al. 1999): leg lengths from a power law
   p(l) ∝ l^−μ with μ = 2, l ≥ l_min = the scan width, truncated at the territory
   diagonal; uniform random headings.
@@ -56,6 +61,43 @@ class RandomWalk(BaselinePlanner):
             self.heading[new] = self.rng.uniform(-math.pi, math.pi, int(new.sum()))
             self.t_leg[new] = 0.0
         return self._commands(obs)
+
+
+class RandomSearch(BaselinePlanner):
+    """Random billiard: a uniform random heading until the free area ends ahead of the drone."""
+
+    #: redraws per tick for a drone whose new heading points out of the free area as well
+    max_draws: int = 16
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        fleet = self.setup.fleet
+        territory = self.grid.territory
+        self._free_xy = territory.free_xy
+        self._cruise = fleet.cruise_speed_mps
+
+    def step(self, obs: Observation, theta: Params, dt_s: float) -> Commands:
+        # Look two steps ahead, and at least one cell: a bounce before the wall, on either plant.
+        ahead_m = np.maximum(2.0 * self._cruise * dt_s, self.grid.cell_size_m)
+        bad = self._blocked(obs, dt_s) | ~self._clear_ahead(obs.pos_m, self.heading, ahead_m)
+        bad &= obs.active
+        for _ in range(self.max_draws):
+            if not bad.any():
+                break
+            self.heading[bad] = self.rng.uniform(-math.pi, math.pi, int(bad.sum()))
+            bad &= ~self._clear_ahead(obs.pos_m, self.heading, ahead_m)
+        return self._commands(obs)
+
+    def _clear_ahead(
+        self,
+        pos_m: NDArray[np.float64],
+        heading_rad: NDArray[np.float64],
+        ahead_m: NDArray[np.float64],
+    ) -> NDArray[np.bool_]:
+        """(n,) whether the point ``ahead_m`` (n,) m along each heading is in the free area."""
+        x = pos_m[:, 0] + ahead_m * np.cos(heading_rad)
+        y = pos_m[:, 1] + ahead_m * np.sin(heading_rad)
+        return self._free_xy(x, y)
 
 
 class LevyWalk(BaselinePlanner):
@@ -189,6 +231,7 @@ _BASELINES = {
     Mode.LAWNMOWER: Lawnmower,
     Mode.LAWNMOWER_STATIC: LawnmowerStatic,
     Mode.RANDOM: RandomWalk,
+    Mode.RANDOM_SEARCH: RandomSearch,
     Mode.LEVY: LevyWalk,
     Mode.FRONTIER: Frontier,
 }

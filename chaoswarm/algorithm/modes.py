@@ -18,3 +18,5 @@ class Mode(StrEnum):
     ADAPTIVE_LOCAL = "adaptive_local"
     #: the lawnmower's plan without its re-plan (a lost drone's strips stay unflown)
     LAWNMOWER_STATIC = "lawnmower_static"
+    #: random billiard: a random heading kept until the free area ends ahead (Koopman's searcher)
+    RANDOM_SEARCH = "random_search"
