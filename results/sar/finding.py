@@ -108,8 +108,11 @@ def table(name: str, by: dict[str, list[dict]]) -> list[str]:
     return [*out, ""]
 
 
-def paired(name: str, by: dict[str, list[dict]]) -> list[str]:
-    """Chaotic modes against the planners, paired by trial, on POD at 30 min and coverage."""
+def paired(
+    name: str, by: dict[str, list[dict]], planners: tuple[str, ...] = PLANNERS
+) -> list[str]:
+    """Chaotic modes against the planners, paired by trial, on POD at 30 min and coverage
+    (one Holm family per call)."""
     metrics = {
         "true coverage (pp)": lambda r: 100 * _f(r.get("true_coverage") or r["coverage"]),
         "POD at 30 min (pp)": lambda r: 100 * _at(r.get("pod_series", ""), 1800.0),
@@ -117,7 +120,7 @@ def paired(name: str, by: dict[str, list[dict]]) -> list[str]:
     }
     lines, ps = [], []
     for a in CHAOTIC:
-        for b in PLANNERS:
+        for b in planners:
             if a not in by or b not in by:
                 continue
             ta = {r["trial"]: r for r in by[a]}
@@ -151,3 +154,5 @@ if __name__ == "__main__":
         merged.setdefault(name, {}).update(by)
     for name, by in merged.items():
         print("\n".join(table(name, by) + paired(name, by)))
+        if "random_search" in by:  # added in session 5: its own Holm family
+            print("\n".join(paired(name, by, ("random_search",))))
