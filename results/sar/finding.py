@@ -108,9 +108,7 @@ def table(name: str, by: dict[str, list[dict]]) -> list[str]:
     return [*out, ""]
 
 
-def paired(
-    name: str, by: dict[str, list[dict]], planners: tuple[str, ...] = PLANNERS
-) -> list[str]:
+def paired(name: str, by: dict[str, list[dict]], planners: tuple[str, ...] = PLANNERS) -> list[str]:
     """Chaotic modes against the planners, paired by trial, on POD at 30 min and coverage
     (one Holm family per call)."""
     metrics = {
