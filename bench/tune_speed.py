@@ -22,6 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from chaoswarm.evaluation.executor import Execution
 from chaoswarm.evaluation.tune import Tuner
 from chaoswarm.mission.maps import PAPER_BASE, generate_maps
 from chaoswarm.mission.scenario import scenario_from_dict
@@ -43,7 +44,9 @@ def main() -> None:
     a = ap.parse_args()
     maps = [scenario_from_dict(doc) for _, doc in generate_maps(PAPER_BASE, a.maps, 0)]
     root = Path(tempfile.mkdtemp(prefix="tune-speed-"))
-    pool_s, pool_best = _run(maps, root / "pool", a.trials, a.per_map, jobs=a.jobs)
+    pool_s, pool_best = _run(
+        maps, root / "pool", a.trials, a.per_map, execution=Execution(jobs=a.jobs)
+    )
     from distributed import LocalCluster
 
     t0 = time.perf_counter()
@@ -51,8 +54,8 @@ def main() -> None:
     startup = time.perf_counter() - t0
     try:
         dask_s, dask_best = _run(
-            maps, root / "dask", a.trials, a.per_map, scheduler=cluster.scheduler_address,
-            batch=4 * a.jobs,
+            maps, root / "dask", a.trials, a.per_map,
+            execution=Execution(scheduler=cluster.scheduler_address), batch=4 * a.jobs,
         )  # fmt: skip
     finally:
         cluster.close()

@@ -110,18 +110,14 @@ def add_executor_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def executor_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    """The executor options of ``args`` as keyword arguments (the tuner takes them so)."""
-    return {
-        "jobs": args.jobs,
-        "scheduler": args.scheduler,
-        "scheduler_timeout_s": args.scheduler_timeout_s,
-    }
-
-
 def execution_of(args: argparse.Namespace) -> Execution:
     """The executor options of ``args``, with a progress bar as :func:`show_progress` says."""
-    return Execution(**executor_kwargs(args), progress=show_progress(args))
+    return Execution(
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        scheduler_timeout_s=args.scheduler_timeout_s,
+        progress=show_progress(args),
+    )
 
 
 def show_progress(args: argparse.Namespace) -> bool:

@@ -42,13 +42,12 @@ from chaoswarm.algorithm.rules import RuleSet, default_rules, direction, rules_f
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rng import trial_seed
 from chaoswarm.evaluation.executor import (
-    DEFAULT_SCHEDULER_TIMEOUT_S,
+    DEFAULT_EXECUTION,
     STATUS_OK,
+    Execution,
     ResultStore,
     StoreMismatchError,
     fingerprint_of,
-    preflight,
-    run_tasks,
 )
 from chaoswarm.evaluation.judge import Judgement, judge
 from chaoswarm.evaluation.objectives import OBJECTIVES, Objective, mission_row
@@ -368,11 +367,8 @@ class Tuner:
         plant: PlantKind | None = None,
         objective: str | Objective = "coverage",
         seed: int = 0,
-        jobs: int | None = None,
-        scheduler: str | None = None,
-        scheduler_timeout_s: float = DEFAULT_SCHEDULER_TIMEOUT_S,
+        execution: Execution = DEFAULT_EXECUTION,
         batch: int | None = None,
-        progress: bool = False,
     ) -> None:
         self.obj = objective if isinstance(objective, Objective) else _objective_of(objective)
         if not train:
@@ -394,27 +390,15 @@ class Tuner:
         self.mode = mode
         self.plant = plant or train[0].mission.plant
         self.seed = seed
-        self.exec = {
-            "jobs": jobs,
-            "scheduler": scheduler,
-            "scheduler_timeout_s": scheduler_timeout_s,
-        }
-        workers = 1 if scheduler is None and jobs == 1 else max(2, jobs or os.cpu_count() or 1)
+        self.exec = execution
+        jobs, local = execution.jobs, execution.scheduler is None
+        workers = 1 if local and jobs == 1 else max(2, jobs or os.cpu_count() or 1)
         self.batch = batch or (1 if workers == 1 else 4 * workers)
-        self.progress = progress
         self.cfg = _config(self.train, self.k, mode, self.plant, self.obj.name, seed)
 
     # -- missions --------------------------------------------------------------------
     def _run(self, tasks: list[MissionTask], desc: str) -> list[dict[str, Any]]:
-        rep = run_tasks(
-            run_mission_task,
-            tasks,
-            store=self.store,
-            progress=self.progress,
-            desc=desc,
-            **self.exec,
-        )
-        return list(rep.rows)
+        return list(self.exec.run(run_mission_task, tasks, self.store, desc).rows)
 
     def _fixed(self, maps: Sequence[Scenario], k: int) -> dict[str, float]:
         rows = self._run(_tasks(maps, k, None, self.mode, self.plant), "fixed")
@@ -545,8 +529,7 @@ class Tuner:
             raise ScenarioError("--heldout", clash, "maps the tuner never trains on")
         for sc in heldout:
             self.obj.check(sc)
-        preflight(jobs=self.exec["jobs"], scheduler=self.exec["scheduler"],
-                  timeout_s=self.exec["scheduler_timeout_s"])  # fmt: skip
+        self.exec.preflight()
         from chaoswarm.evaluation.experiment import validate_draws
 
         for sc in [*self.train, *heldout]:
@@ -601,17 +584,15 @@ def judge_rules(
     mode: Mode = Mode.ADAPTIVE,
     plant: PlantKind | None = None,
     objective: str | Objective = "coverage",
-    jobs: int | None = None,
-    scheduler: str | None = None,
-    progress: bool = False,
+    execution: Execution = DEFAULT_EXECUTION,
 ) -> dict[str, tuple[Judgement, dict[str, float]]]:
     """Judge rule tables against fixed on ``maps`` (no study): name -> (verdict, firings).
 
     The missions are cached in ``out_dir/runs`` like a study's, so a rerun flies only
     what is missing; one set of missions serves every objective (each row holds them all).
     """
-    t = Tuner(list(maps), out_dir, trials_per_map=trials, mode=mode, plant=plant, jobs=jobs,
-              scheduler=scheduler, progress=progress, objective=objective)  # fmt: skip
+    t = Tuner(list(maps), out_dir, trials_per_map=trials, mode=mode, plant=plant,
+              objective=objective, execution=execution)  # fmt: skip
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     with _Lock(Path(out_dir)):
         t.store = ResultStore(

@@ -14,6 +14,7 @@ import optuna
 
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.rules import default_rules
+from chaoswarm.evaluation.executor import Execution
 from chaoswarm.evaluation.tune import judge_rules, ruleset_from_params
 from chaoswarm.mission.scenario import load_scenario
 
@@ -29,7 +30,7 @@ if __name__ == "__main__":
         Path("local"),
         trials=k,
         mode=Mode("adaptive_local"),
-        jobs=2,
+        execution=Execution(jobs=2),
     )
     out = {n: {"judgement": j.to_json(), "firings": f} for n, (j, f) in res.items()}
     Path("local_summary.json").write_text(json.dumps(out, indent=1))

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.rules import load_rules
+from chaoswarm.evaluation.executor import Execution
 from chaoswarm.evaluation.tune import judge_rules
 from chaoswarm.mission.scenario import PlantKind, load_scenario
 
@@ -26,8 +27,7 @@ if __name__ == "__main__":
         trials=k,
         mode=Mode.ADAPTIVE,
         plant=PlantKind.PHYSICS,
-        jobs=jobs,
-        progress=True,
+        execution=Execution(jobs=jobs, progress=True),
     )
     out = {n: {"judgement": j.to_json(), "firings": f} for n, (j, f) in res.items()}
     Path("physics_summary.json").write_text(json.dumps(out, indent=1))

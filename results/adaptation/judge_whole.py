@@ -20,7 +20,7 @@ from pathlib import Path
 from chaoswarm.algorithm.modes import Mode
 from chaoswarm.algorithm.rules import default_rules, load_rules
 from chaoswarm.app.cli import main as cli
-from chaoswarm.evaluation.executor import ResultStore, fingerprint_of
+from chaoswarm.evaluation.executor import Execution, ResultStore, fingerprint_of
 from chaoswarm.evaluation.objectives import POD_AT_FRACS, objective, pod_at
 from chaoswarm.evaluation.tune import judge_rules
 from chaoswarm.mission.scenario import load_scenario
@@ -83,8 +83,7 @@ if __name__ == "__main__":
             trials=k,
             mode=mode,
             objective=obj,
-            jobs=jobs,
-            progress=obj.name == "time_to_90",
+            execution=Execution(jobs=jobs, progress=obj.name == "time_to_90"),
         )
         out["objectives"][obj.name] = {
             "unit": obj.unit,

@@ -12,10 +12,9 @@ from pathlib import Path
 
 from chaoswarm.app.options import (
     add_executor_options,
-    executor_kwargs,
+    execution_of,
     nonneg_int,
     pos_int,
-    show_progress,
 )
 from chaoswarm.app.outdir import check_out, refuse_finished
 
@@ -133,8 +132,7 @@ def handle_tune(args: argparse.Namespace) -> int:
         objective=args.objective,
         seed=args.seed,
         batch=args.batch,
-        progress=show_progress(args),
-        **executor_kwargs(args),
+        execution=execution_of(args),
     )
     res = tuner.run(args.budget, heldout, args.heldout_trials)
     write_outputs(out, res, plots=not args.no_plots)
