@@ -96,9 +96,7 @@ class AreaVector:
         g = self.grid
         cl, cells = self._clusters, self._cells
         if cl is None or cells is None or np.count_nonzero(g.visits.reshape(-1).take(cells)):
-            cl = largest_cluster(g.unscanned, g.origin_m, g.cell_size_m)
-            self._clusters = cl
-            self._cells = None if cl is None else np.flatnonzero(cl.labels.reshape(-1) == cl.label)
+            cl = self._relabel(g.unscanned)
         if cl is None:
             self.phi = None
             self.target_m = None
@@ -112,6 +110,14 @@ class AreaVector:
         elif self.phi is None:
             self.phi = 0.0
 
+    def _relabel(self, unscanned: NDArray[np.bool_]) -> LargestCluster | None:
+        """Label ``unscanned`` afresh; keep the largest cluster and its flat cells (sorted)."""
+        g = self.grid
+        cl = largest_cluster(unscanned, g.origin_m, g.cell_size_m)
+        self._clusters = cl
+        self._cells = None if cl is None else np.flatnonzero(cl.labels.reshape(-1) == cl.label)
+        return cl
+
     def redirect_target(self) -> NDArray[np.float64] | None:
         """The unscanned cell of the largest unscanned cluster nearest to that cluster's centroid.
 
@@ -123,14 +129,13 @@ class AreaVector:
         g = self.grid
         unsc = g.unscanned
         for attempt in range(2):
-            cl = self._clusters
-            if cl is None or attempt == 1:
-                cl = largest_cluster(unsc, g.origin_m, g.cell_size_m)
-                self._clusters = cl
-                self._cells = None  # L is relabelled at the next update
-            if cl is None:
+            cl, cells = self._clusters, self._cells
+            if cl is None or cells is None or attempt == 1:
+                cl = self._relabel(unsc)
+                cells = self._cells
+            if cl is None or cells is None:
                 continue
-            idx = np.flatnonzero((cl.labels == cl.label).reshape(-1) & unsc.reshape(-1))
+            idx = cells[unsc.reshape(-1)[cells]]  # its cells still unscanned, in flat order
             if idx.size == 0:
                 continue
             iy, ix = np.divmod(idx, g.nx)
