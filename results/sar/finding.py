@@ -108,6 +108,22 @@ def table(name: str, by: dict[str, list[dict]]) -> list[str]:
     return [*out, ""]
 
 
+def paired_values(rows_a: list[dict], rows_b: list[dict], fn) -> tuple[np.ndarray, np.ndarray]:
+    """``fn`` of the trials both row lists have, paired by trial, where both are finite."""
+    ta = {r["trial"]: r for r in rows_a}
+    tb = {r["trial"]: r for r in rows_b}
+    common = sorted(set(ta) & set(tb), key=int)
+    x = np.array([fn(ta[t]) for t in common])
+    y = np.array([fn(tb[t]) for t in common])
+    ok = np.isfinite(x) & np.isfinite(y)
+    return x[ok], y[ok]
+
+
+def signed_rank_p(d: np.ndarray) -> float:
+    """Wilcoxon signed-rank p of paired differences ``d`` (1 when they are all zero)."""
+    return float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
+
+
 def paired(name: str, by: dict[str, list[dict]], planners: tuple[str, ...] = PLANNERS) -> list[str]:
     """Chaotic modes against the planners, paired by trial, on POD at 30 min and coverage
     (one Holm family per call)."""
@@ -121,20 +137,15 @@ def paired(name: str, by: dict[str, list[dict]], planners: tuple[str, ...] = PLA
         for b in planners:
             if a not in by or b not in by:
                 continue
-            ta = {r["trial"]: r for r in by[a]}
-            tb = {r["trial"]: r for r in by[b]}
-            common = sorted(set(ta) & set(tb), key=int)
             for label, fn in metrics.items():
-                x = np.array([fn(ta[t]) for t in common])
-                y = np.array([fn(tb[t]) for t in common])
-                ok = np.isfinite(x) & np.isfinite(y)
-                if ok.sum() < 5:
+                x, y = paired_values(by[a], by[b], fn)
+                if x.size < 5:
                     continue
-                d = x[ok] - y[ok]
-                p = float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
+                d = x - y
+                p = signed_rank_p(d)
                 ps.append(p)
-                lines.append([a, b, label, int(ok.sum()), float(d.mean()), mean_ci(d), p,
-                              vargha_delaney_a12(x[ok], y[ok])])  # fmt: skip
+                lines.append([a, b, label, int(x.size), float(d.mean()), mean_ci(d), p,
+                              vargha_delaney_a12(x, y)])  # fmt: skip
     adj = holm(ps) if ps else []
     out = [f"#### {name}: chaotic swarm against the planners (paired by trial)", "",
            "| chaotic | planner | metric | pairs | mean Δ (chaotic − planner) [95 % CI] | Wilcoxon p (Holm) | A12 |",

@@ -14,9 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-from finding import _at, _f, load
-from scipy.stats import wilcoxon
+from finding import _at, _f, load, paired_values, signed_rank_p
 
 from chaoswarm.evaluation.stats import mean_ci
 
@@ -47,21 +45,16 @@ def main(phys_dirs: list[str], grid_dirs: list[str]) -> list[str]:
     for mode in phys:
         if mode not in grid:
             continue
-        tp = {r["trial"]: r for r in phys[mode]}
-        tg = {r["trial"]: r for r in grid[mode]}
-        common = sorted(set(tp) & set(tg), key=int)
         for label, fn in METRICS.items():
-            x = np.array([fn(tp[t]) for t in common])
-            y = np.array([fn(tg[t]) for t in common])
-            ok = np.isfinite(x) & np.isfinite(y)
-            if ok.sum() < 3:
-                out.append(f"| {mode} | {label} | {int(ok.sum())} | – | – | – | – |")
+            x, y = paired_values(phys[mode], grid[mode], fn)
+            if x.size < 3:
+                out.append(f"| {mode} | {label} | {x.size} | – | – | – | – |")
                 continue
-            d = x[ok] - y[ok]
+            d = x - y
             ci = mean_ci(d)
-            p = float(wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
+            p = signed_rank_p(d)
             out.append(
-                f"| {mode} | {label} | {int(ok.sum())} | {x[ok].mean():.1f} | {y[ok].mean():.1f} | "
+                f"| {mode} | {label} | {x.size} | {x.mean():.1f} | {y.mean():.1f} | "
                 f"{d.mean():+.1f} [{ci.lo:+.1f}, {ci.hi:+.1f}] | {p:.3g} |"
             )
     return out
