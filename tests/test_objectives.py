@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from strip_maps import strip_map
 
 from chaoswarm.algorithm.rules import default_rules
 from chaoswarm.app.cli import main
@@ -18,33 +19,12 @@ from chaoswarm.evaluation.tune import Tuner, _objective_value
 from chaoswarm.mission.loop import run_mission
 from chaoswarm.mission.scenario import load_scenario
 
-WHOLE = """
-name = "{name}"
-seed = {seed}
-[territory]
-outer = [[0.0, 0.0], [{w}, 0.0], [{w}, 80.0], [0.0, 80.0]]
-cell_size_m = 10.0
-[mission]
-duration_s = {duration}
-tick_s = 0.5
-{stop}
-[[fleet]]
-model = "matrice300"
-count = 1
-cruise_speed_mps = 12.0
-scan_width_m = 20.0
-battery_wh = 593.0
-{targets}
-"""
 TARGETS = '[targets]\ncount = 5\nplacement = "uniform"\ndetection = "definite"'
 
 
 def _map(tmp_path: Path, k: int, *, duration=100.0, stop="stop_at_coverage = 0.95", people=True):
-    p = tmp_path / f"w{k}.toml"
-    text = WHOLE.format(name=f"w{k}", seed=k, w=100.0 + 20 * k, duration=duration, stop=stop,
-                        targets=TARGETS if people else "")  # fmt: skip
-    p.write_text(text, encoding="utf-8")
-    return str(p)
+    mission = f"duration_s = {duration}\ntick_s = 0.5\n{stop}"
+    return strip_map(tmp_path, "w", k, mission, TARGETS if people else "")
 
 
 def _row(key: str, **kw) -> dict:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import optuna
 import pytest
+from strip_maps import strip_map
 
 from chaoswarm.algorithm.params import BOUNDS_BY_SYMBOL
 from chaoswarm.algorithm.rules import PAPER_TABLE, default_rules, direction, load_rules
@@ -30,28 +31,9 @@ from chaoswarm.evaluation.tune import (
 
 ROOT = Path(__file__).parents[1]
 
-TINY = """
-name = "{name}"
-seed = {seed}
-[territory]
-outer = [[0.0, 0.0], [{w}, 0.0], [{w}, 80.0], [0.0, 80.0]]
-cell_size_m = 10.0
-[mission]
-duration_s = 3.0
-tick_s = 0.1
-[[fleet]]
-model = "matrice300"
-count = 1
-cruise_speed_mps = 12.0
-scan_width_m = 20.0
-battery_wh = 593.0
-"""
-
 
 def _tiny(tmp_path: Path, k: int) -> str:
-    p = tmp_path / f"tiny{k}.toml"
-    p.write_text(TINY.format(name=f"tiny{k}", seed=k, w=100.0 + 20 * k), encoding="utf-8")
-    return str(p)
+    return strip_map(tmp_path, "tiny", k, "duration_s = 3.0\ntick_s = 0.1")
 
 
 # --- the search space ---------------------------------------------------------------------
