@@ -29,7 +29,8 @@ Design procedure (loop shaping by a one-parameter search; never per-airframe tun
   The largest ωc on a log grid up to ``max_crossover_fraction``·π/Ts whose margins
   meet the spec *plus a reserve* and whose closed loop is stable is chosen.
 * yaw: the roll/pitch shape at ``yaw_ratio``·ωc (yaw torque authority is small).
-* altitude: PI only (the vertical speed comes from GNSS), ωc capped at the attitude ωc.
+* altitude: PI only (the vertical speed comes from GNSS), ωc capped at the attitude ωc;
+  its plant has the rotors' heave damping (``VehicleParams.heave_damping_n_per_mps``).
 * velocity: PI with crossover = (closed attitude loop -3 dB bandwidth) / outer_ratio.
 
 Verification: ``ct.stability_margins`` on the loop's frequency response (dense grid up to
@@ -227,9 +228,16 @@ class _Plant:
 
 
 def _plant(
-    tau_s: float, ts: float, delay: int, velocity_gain: float | None, *, rate_only: bool = False
+    tau_s: float,
+    ts: float,
+    delay: int,
+    velocity_gain: float | None,
+    *,
+    rate_only: bool = False,
+    damping_per_s: float = 0.0,
 ) -> _Plant:
-    """Continuous x = [achieved u, r, y(, v)]: u' = (u_cmd - u)/τ, r' = u, y' = r, v' = g y.
+    """Continuous x = [achieved u, r, y(, v)]: u' = (u_cmd - u)/τ, r' = u − d r, y' = r,
+    v' = g y, d = ``damping_per_s`` (the altitude axis: heave damping / mass, 1/s).
 
     ``rate_only`` drops y (and v): the rate loop alone, without an uncontrolled integrator.
     """
@@ -237,6 +245,7 @@ def _plant(
     a_c = np.zeros((nx, nx))
     a_c[0, 0] = -1.0 / tau_s
     a_c[1, 0] = 1.0
+    a_c[1, 1] = -damping_per_s
     if nx > 2:
         a_c[2, 1] = 1.0
     if nx > 3:
@@ -259,6 +268,12 @@ def _plant(
         b[n - 1, 0] = 1.0
     row = lambda i: np.eye(n)[i : i + 1]
     return _Plant(a, b, row(1), row(2) if nx > 2 else None, row(3) if nx > 3 else None, ts)
+
+
+def _altitude_plant(vehicle: VehicleParams, ts: float, delay: int) -> _Plant:
+    """The altitude axis: the rotors' heave damping slows the climb rate (1/s)."""
+    d = vehicle.heave_damping_n_per_mps / vehicle.mass_kg
+    return _plant(vehicle.motor_tau_s, ts, delay, None, damping_per_s=d)
 
 
 @dataclass(frozen=True, slots=True)
@@ -593,7 +608,8 @@ def design_gains(
     # yaw: same shape, yaw_ratio slower
     yw = _axis_gains(p_axis, spec.yaw_ratio * rp.wc, rp.d_ratio, spec)
     # altitude: PI only (vertical speed is a GNSS/estimator quantity), no faster than attitude
-    al = _search_axis("altitude", p_axis, spec, (None,), rp.wc)
+    p_alt = _altitude_plant(vehicle, ts, spec.delay_periods)
+    al = _search_axis("altitude", p_alt, spec, (None,), rp.wc)
 
     att_ctrl = _ctrl(rp.ka, rp.kp, rp.ki, rp.kd, ts)
     bw_att = _bandwidth(*_axis_closed(p_axis, att_ctrl), _pad(p_axis.c_y, 2), ts)
@@ -611,7 +627,7 @@ def design_gains(
         "rate": _actuator_loop(p_rate, att_ctrl, rate_only=True),
         "attitude": _actuator_loop(p_axis, att_ctrl),
         "yaw": _actuator_loop(p_axis, yaw_ctrl),
-        "altitude": _actuator_loop(p_axis, alt_ctrl),
+        "altitude": _actuator_loop(p_alt, alt_ctrl),
         "velocity": _velocity_loop(p_vel, att_ctrl, kp_v, ki_v, g),
         "velocity_wind_ff": _velocity_loop(p_vel, att_ctrl, kp_vf, ki_vf, g),
     }
@@ -659,7 +675,7 @@ def predicted_altitude_step(
         ``t, z = predicted_altitude_step(...)``: altitude change from the initial value, m.
     """
     ts = gains.dt_s
-    p = _plant(vehicle.motor_tau_s, ts, gains.delay_periods, None)
+    p = _altitude_plant(vehicle, ts, gains.delay_periods)
     k = _ctrl(gains.alt.kp, gains.vz.kp, gains.vz.ki, gains.vz.kd, ts)
     a, b = _axis_closed(p, k)
     return _response(a, b, _pad(p.c_y, 2), ts, step_m, t_s, "altitude_m")

@@ -81,6 +81,9 @@ class VehicleParams:
         by the wind estimator's air-velocity model. 0 disables both.
     gravity_mps2
         Gravitational acceleration, m/s².
+    heave_damping_n_per_mps
+        Thrust lost per m/s of climb at hover and fixed rotor speed (the rotors' inflow
+        damping), N/(m/s): the altitude loop's design model. 0 = none.
     """
 
     mass_kg: float
@@ -97,6 +100,7 @@ class VehicleParams:
     drag_coeff_xy_n_per_mps2: float = 0.0
     drag_coeff_z_n_per_mps2: float = 0.0
     gravity_mps2: float = G_MPS2
+    heave_damping_n_per_mps: float = 0.0
 
     def __post_init__(self) -> None:
         for key in (
@@ -118,7 +122,11 @@ class VehicleParams:
             )
         if not 0.0 < self.max_tilt_rad < math.pi / 2:
             raise VehicleParamsError("max_tilt_rad", self.max_tilt_rad, "in (0, pi/2)")
-        for key in ("drag_coeff_xy_n_per_mps2", "drag_coeff_z_n_per_mps2"):
+        for key in (
+            "drag_coeff_xy_n_per_mps2",
+            "drag_coeff_z_n_per_mps2",
+            "heave_damping_n_per_mps",
+        ):
             value = float(getattr(self, key))
             if not (math.isfinite(value) and value >= 0.0):
                 raise VehicleParamsError(key, value, "a finite number >= 0")

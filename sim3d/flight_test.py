@@ -9,7 +9,7 @@ phase                 length                      command
 ====================  ==========================  =============================================
 settle                3 s                         hover at 20 m (not measured: integrators load)
 hover                 ``duration_s`` (10 s)       hover; altitude RMS and electric power
-altitude, small       12 s                        +1 m: the linear-model check
+altitude, small       12 s                        +0.5 m: the linear-model check
 altitude, 10 m        15 s                        +10 m: the required step
 velocity, small       12 s                        east at min(1, 0.2 v_max) m/s: linear check
 velocity, back to 0   6 s                         speed 0
@@ -94,7 +94,9 @@ VELOCITY_STEP_FRACTION_OF_CRUISE = 0.8
 SETTLING_BAND = 0.02  #: settling band, fraction of the step
 START_ALT_M = 20.0  #: well above the ground effect (z/R > 70 for the Matrice)
 ALT_STEP_M = 10.0
-ALT_SMALL_STEP_M = 1.0
+#: small enough that no airframe's thrust saturates (the Crazyflie's did at 1 m once the
+#: altitude design knew the heave damping and chose faster gains)
+ALT_SMALL_STEP_M = 0.5
 SETTLE_S = 3.0
 DEFAULT_HOVER_S = 10.0
 SMALL_WINDOW_S = 12.0
@@ -619,7 +621,14 @@ def plot_flight_test(result: FlightTestResult, path: Path, *, overwrite: bool = 
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     panels = [
         (axes[0, 0], "hover", "alt_small", "z", None, "hover: altitude error (m)"),
-        (axes[0, 1], "alt_small", "alt_big", "z", ALT_SMALL_STEP_M, "altitude +1 m (linear check)"),
+        (
+            axes[0, 1],
+            "alt_small",
+            "alt_big",
+            "z",
+            ALT_SMALL_STEP_M,
+            f"altitude +{ALT_SMALL_STEP_M:g} m (linear check)",
+        ),
         (axes[1, 0], "alt_big", "vel_small", "z", ALT_STEP_M, "altitude +10 m"),
         (axes[1, 1], "vel_big", "end", "v", None, "velocity step east (m/s)"),
     ]

@@ -61,6 +61,7 @@ if TYPE_CHECKING:
     from chaoswarm.core.airframes import Airframe
 
 __all__ = [
+    "BLADE_LIFT_SLOPE_PER_RAD",
     "CrashEvent",
     "CrashLimits",
     "DroneStatus",
@@ -68,8 +69,11 @@ __all__ = [
     "OutReason",
     "SwarmState",
     "ground_effect_factor",
+    "heave_damping_n_per_mps",
     "induced_velocity_ratio",
     "load_body",
+    "rotor_inflow_coeffs",
+    "rotor_thrust",
     "yaw_from_quat",
 ]
 
@@ -198,6 +202,40 @@ def ground_effect_factor(
     return 1.0 / (1.0 - (r / (4.0 * z)) ** 2)
 
 
+#: Lift-curve slope of the blade sections, /rad, in k_λ = ρ π R³ s a / 4: Leishman's
+#: value for a NACA 0012 section (Principles of Helicopter Aerodynamics, ch. 3), below thin
+#: aerofoil theory's 2π.
+BLADE_LIFT_SLOPE_PER_RAD = 5.73
+
+
+def rotor_inflow_coeffs(af: Airframe) -> tuple[float, float, float]:
+    """One rotor's (k0, k_λ, 2 ρ A) of T = k0 ω² (1 + 3/2 μ²) − k_λ ω (u_z + v_i).
+
+    k_λ = ρ π R³ s a / 4 (blade element, uniform inflow; N·s/m per rad/s), A = π R², and
+    k0 = kf + k_λ sqrt(kf / (2 ρ A)) (N/(rad/s)²), so that the static thrust (u = 0,
+    v_i = v_h) is the airframe's kf ω² at every ω (docs/physics.md).
+    """
+    r = af.rotor_radius_m
+    two_rho_a = 2.0 * AIR_DENSITY_KGPM3 * math.pi * r * r
+    kl = AIR_DENSITY_KGPM3 * math.pi * r**3 * af.blade_solidity * BLADE_LIFT_SLOPE_PER_RAD / 4.0
+    k0 = af.kf_n_per_radps2 + kl * math.sqrt(af.kf_n_per_radps2 / two_rho_a)
+    return k0, kl, two_rho_a
+
+
+def heave_damping_n_per_mps(af: Airframe) -> float:
+    """Thrust lost per m/s of climb at hover and fixed rotor speed, all rotors, N/(m/s).
+
+    −dT/dV_c = n k_λ ω_h / (2 (1 + K)), K = k_λ ω_h / (4 ρ A v_h): the climb-side
+    derivative of the inflow model at hover (by hand; tests/test_rotor_aero.py checks it
+    against finite differences). The autopilot's altitude design uses it.
+    """
+    _k0, kl, two_rho_a = rotor_inflow_coeffs(af)
+    w = af.hover_rotor_speed_radps
+    vh = math.sqrt(af.kf_n_per_radps2 * w * w / two_rho_a)
+    big_k = kl * w / (2.0 * two_rho_a * vh)
+    return af.n_rotors * kl * w / (2.0 * (1.0 + big_k))
+
+
 #: Leishman's empirical fit of the measured axial-descent induced velocity in the vortex-ring
 #: and turbulent-wake states, v_i / v_h = κ + k1 x + k2 x² + k3 x³ + k4 x⁴ for
 #: −2 <= x = V_c / v_h <= 0 (Principles of Helicopter Aerodynamics, 2nd ed., ch. 2):
@@ -276,51 +314,106 @@ def _rt_times(
 
 
 @njit(cache=True)
+def _induced_mps(t: float, uxy: float, uz: float, two_rho_a: float) -> float:  # pragma: no cover
+    """Momentum-theory induced velocity (m/s) of a rotor of thrust ``t`` (N) in the airspeed
+    (``uxy``, ``uz``) m/s, 2 ρ A = ``two_rho_a``: v_h x(u_xy/v_h, u_z/v_h), 0 for t <= 0."""
+    if t <= 0.0:
+        return 0.0
+    vh = math.sqrt(t / two_rho_a)
+    return vh * induced_velocity_ratio(uxy / vh, uz / vh)
+
+
+@njit(cache=True)
+def rotor_thrust(
+    base: float, klw: float, uxy: float, uz: float, two_rho_a: float, t0: float
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """Blade-element thrust with momentum-theory inflow: the root T of
+    T = base − klw (u_z + v_i(T)) and its induced velocity v_i (N, m/s).
+
+    ``base`` = k0 ω² (1 + 3/2 μ²) and ``klw`` = k_λ ω (N, N·s/m) of the rotor, (``uxy``,
+    ``uz``) its airspeed (m/s, u_z > 0 climbing), ``two_rho_a`` = 2 ρ π R², ``t0`` the start
+    (the last solution). Secant iteration on T − F(T), which is increasing in T (F falls as
+    the inflow grows), to 1e-12 relative.
+    """
+    ta = t0
+    ha = ta - (base - klw * (uz + _induced_mps(ta, uxy, uz, two_rho_a)))
+    tb = ta - ha  # one fixed-point step
+    for _ in range(40):
+        hb = tb - (base - klw * (uz + _induced_mps(tb, uxy, uz, two_rho_a)))
+        if abs(hb) <= 1e-12 * max(abs(tb), 1e-12) or hb == ha:
+            break
+        tc = tb - hb * (tb - ta) / (hb - ha)
+        ta, ha, tb = tb, hb, tc
+    return tb, _induced_mps(tb, uxy, uz, two_rho_a)
+
+
+@njit(cache=True)
 def _inflow_kernel(
     x: NDArray[np.float64],
     wind: NDArray[np.float64],
     rot9: NDArray[np.float64],
     w: NDArray[np.float64],
-    kf: NDArray[np.float64],
-    vh_per_w: NDArray[np.float64],
+    k0: NDArray[np.float64],
+    kl: NDArray[np.float64],
+    two_rho_a: NDArray[np.float64],
+    t_ratio: NDArray[np.float64],
+    dir_ge: NDArray[np.float64],
     p0_per_w3: NDArray[np.float64],
-    inv_r2: NDArray[np.float64],
-    kappa_over_eta: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    kappa: NDArray[np.float64],
     inv_eta: NDArray[np.float64],
     neg_kh: NDArray[np.float64],
     aero6: NDArray[np.float64],
-    pa: NDArray[np.float64],
-    pb: NDArray[np.float64],
-    pc: NDArray[np.float64],
+    held6: NDArray[np.float64],
+    w1: NDArray[np.float64],
+    pabcd: NDArray[np.float64],
 ) -> None:  # pragma: no cover - compiled
-    """Rotor inflow at an aerodynamic refresh: the H-force and the held power coefficients.
+    """Rotor inflow at an aerodynamic refresh: thrust terms, H-force, power coefficients.
 
-    With u = Rᵀ (v − wind) the body-frame airspeed of drone i (state rows ``x`` (n, 13),
-    ``wind`` (n, 3), ``rot9`` (n, 9)) and ω the rotor speeds ``w`` (n, k): adds the rotor
-    drag −k_h (Σ ω) u_xy to ``aero6[:, :2]`` (``neg_kh`` (n,) = −k_h, 0 when out) and
-    writes, per rotor, the electric power P = ((a ω + b) ω + c) ω (clipped at 0 by the
-    block) as a = (κ kf x v_h/ω + P0/ω³)/η, b = kf u_z / η, c = (P0/ω³) u_xy² / (R² η),
-    with x = :func:`induced_velocity_ratio` at the current ω (held over the block).
+    With u = Rᵀ (v − wind) the body-frame airspeed of drone i (``x`` (n, 13), ``wind``
+    (n, 3), ``rot9`` (n, 9)) and ω the rotor speeds ``w`` (n, k), per rotor: solve
+    :func:`rotor_thrust` at the current ω (``k0``, ``kl`` (n, k) k0 and k_λ, ``two_rho_a``
+    (n,), warm start ``t_ratio`` (n, k) = T / (k0 ω²), updated), then hold the inflow
+    v_in = u_z + v_i over the block: T(ω) = k0 ω² + t_l ω + t_c with t_l = −k_λ v_in
+    (``w1`` (n, k, 6) = t_l × ``dir_ge``, the rotor's thrust direction and lever arms times
+    its ground-effect factor) and t_c = 3/2 k0 min(u_xy²/R², ω²/4) (μ capped at 1/2, summed
+    into ``held6`` = ``aero6`` + Σ t_c dir_ge). ``aero6`` gains the H-force −k_h (Σ ω)
+    u_xy. ``pabcd`` (4, n, k): the electric power P = ((a ω + b) ω + c) ω + d of
+    P = (κ v_i + u_z) T(ω) + P0/ω³ (ω³ + ω u_xy²/R²), divided by η.
     """
     n, k = w.shape
     for i in range(n):
         _a0, _a1, _a2, u0, u1, uz = _air_body(x, wind, rot9, i)
         uxy2 = u0 * u0 + u1 * u1
         uxy = math.sqrt(uxy2)
+        inv_r2 = 1.0 / (radius_m[i] * radius_m[i])
         wsum = 0.0
+        c6 = np.zeros(6)
         for r in range(k):
             wr = w[i, r]
             wsum += wr
-            vh = vh_per_w[i, r] * wr
-            ratio = 1.0
-            if vh > 1e-9:
-                ratio = induced_velocity_ratio(uxy / vh, uz / vh)
-            p0 = p0_per_w3[i, r]
-            pa[i, r] = kappa_over_eta[i] * kf[i, r] * ratio * vh_per_w[i, r] + p0 * inv_eta[i]
-            pb[i, r] = kf[i, r] * uz * inv_eta[i]
-            pc[i, r] = p0 * uxy2 * inv_r2[i] * inv_eta[i]
+            kw2 = k0[i, r] * wr * wr
+            tc = 1.5 * k0[i, r] * min(uxy2 * inv_r2, 0.25 * wr * wr)
+            vi = 0.0
+            if kw2 > 0.0:
+                t, vi = rotor_thrust(
+                    kw2 + tc, kl[i, r] * wr, uxy, uz, two_rho_a[i], t_ratio[i, r] * kw2
+                )
+                t_ratio[i, r] = t / kw2
+            tl = -kl[i, r] * (uz + vi)
+            for c in range(6):
+                w1[i, r, c] = tl * dir_ge[i, r, c]
+                c6[c] += tc * dir_ge[i, r, c]
+            s = (kappa[i] * vi + uz) * inv_eta[i]
+            p0 = p0_per_w3[i, r] * inv_eta[i]
+            pabcd[0, i, r] = p0
+            pabcd[1, i, r] = s * k0[i, r]
+            pabcd[2, i, r] = s * tl + p0 * uxy2 * inv_r2
+            pabcd[3, i, r] = s * tc
         aero6[i, 0] += neg_kh[i] * wsum * u0
         aero6[i, 1] += neg_kh[i] * wsum * u1
+        for c in range(6):
+            held6[i, c] = aero6[i, c] + c6[c]
 
 
 # -- compiled kernels --------------------------------------------------------------------
@@ -421,10 +514,9 @@ def _block_kernel(
     wmax: NDArray[np.float64],
     lag_pow: NDArray[np.float64],
     wrench_per_w2: NDArray[np.float64],
-    aero6: NDArray[np.float64],
-    pa: NDArray[np.float64],
-    pb: NDArray[np.float64],
-    pc: NDArray[np.float64],
+    wrench_per_w: NDArray[np.float64],
+    held6: NDArray[np.float64],
+    pabcd: NDArray[np.float64],
     wh_per_w_step: float,
     energy_wh: NDArray[np.float64],
     battery_wh: NDArray[np.float64],
@@ -437,13 +529,14 @@ def _block_kernel(
 
     Inputs: ``cmd``, ``w0`` (n, k) command and current rotor speeds (rad/s, finite),
     ``wmin``/``wmax`` (n, k) clip range, ``lag_pow`` (m, n) e^{−j dt/τ} for j = 1..m,
-    ``wrench_per_w2`` (n, k, 6), ``aero6`` (n, 6) held [F_aero, 0, 0, 0], ``pa``, ``pb``,
-    ``pc`` (n, k) the held power coefficients of :func:`_inflow_kernel`, ``energy_wh`` and
-    ``battery_wh`` (n,). Per step j and drone i, rotor r:
-    ω_c = min(max(cmd, ω_min), ω_max), ω = (ω_0 − ω_c) λ^j + ω_c, and, summed over r in
-    order from 0.0: ``wrench[j, i]`` (m, n, 6) = Σ ω² W_r + aero6, ``power_w[j, i]`` (m, n)
-    = Σ max(((a ω + b) ω + c) ω, 0) (no regeneration); ``e_wh[j, i]`` (m, n) = E + Σ_{l<=j} P_l dt (step order);
-    ``w_end`` (n, k) = ω at the last step. Returns whether any ``e_wh[-1] >= battery_wh``.
+    ``wrench_per_w2``, ``wrench_per_w`` (n, k, 6), ``held6`` (n, 6) the held
+    [F_aero + thrust constants, torques], ``pabcd`` (4, n, k) the held power coefficients
+    of :func:`_inflow_kernel`, ``energy_wh`` and ``battery_wh`` (n,). Per step j and
+    drone i, rotor r: ω_c = min(max(cmd, ω_min), ω_max), ω = (ω_0 − ω_c) λ^j + ω_c, and,
+    summed over r in order from 0.0: ``wrench[j, i]`` (m, n, 6) = Σ (ω² W2_r + ω W1_r) +
+    held6, ``power_w[j, i]`` (m, n) = Σ max(((a ω + b) ω + c) ω + d, 0) (no regeneration);
+    ``e_wh[j, i]`` (m, n) = E + Σ_{l<=j} P_l dt (step order); ``w_end`` (n, k) = ω at the
+    last step. Returns whether any ``e_wh[-1] >= battery_wh``.
     """
     m = lag_pow.shape[0]
     n, k = cmd.shape
@@ -464,21 +557,22 @@ def _block_kernel(
             for r in range(k):
                 w = dw[r] * lp + wc[r]
                 w2 = w * w
-                f0 += w2 * wrench_per_w2[i, r, 0]
-                f1 += w2 * wrench_per_w2[i, r, 1]
-                f2 += w2 * wrench_per_w2[i, r, 2]
-                f3 += w2 * wrench_per_w2[i, r, 3]
-                f4 += w2 * wrench_per_w2[i, r, 4]
-                f5 += w2 * wrench_per_w2[i, r, 5]
-                pw += max(((pa[i, r] * w + pb[i, r]) * w + pc[i, r]) * w, 0.0)
+                f0 += w2 * wrench_per_w2[i, r, 0] + w * wrench_per_w[i, r, 0]
+                f1 += w2 * wrench_per_w2[i, r, 1] + w * wrench_per_w[i, r, 1]
+                f2 += w2 * wrench_per_w2[i, r, 2] + w * wrench_per_w[i, r, 2]
+                f3 += w2 * wrench_per_w2[i, r, 3] + w * wrench_per_w[i, r, 3]
+                f4 += w2 * wrench_per_w2[i, r, 4] + w * wrench_per_w[i, r, 4]
+                f5 += w2 * wrench_per_w2[i, r, 5] + w * wrench_per_w[i, r, 5]
+                pa, pb, pc, pd = pabcd[0, i, r], pabcd[1, i, r], pabcd[2, i, r], pabcd[3, i, r]
+                pw += max(((pa * w + pb) * w + pc) * w + pd, 0.0)
                 if j == m - 1:
                     w_end[i, r] = w
-            wrench[j, i, 0] = f0 + aero6[i, 0]
-            wrench[j, i, 1] = f1 + aero6[i, 1]
-            wrench[j, i, 2] = f2 + aero6[i, 2]
-            wrench[j, i, 3] = f3 + aero6[i, 3]
-            wrench[j, i, 4] = f4 + aero6[i, 4]
-            wrench[j, i, 5] = f5 + aero6[i, 5]
+            wrench[j, i, 0] = f0 + held6[i, 0]
+            wrench[j, i, 1] = f1 + held6[i, 1]
+            wrench[j, i, 2] = f2 + held6[i, 2]
+            wrench[j, i, 3] = f3 + held6[i, 3]
+            wrench[j, i, 4] = f4 + held6[i, 4]
+            wrench[j, i, 5] = f5 + held6[i, 5]
             power_w[j, i] = pw
             e += pw * wh_per_w_step  # E + P_1 dt + P_2 dt + ..., in step order
             e_wh[j, i] = e
@@ -526,9 +620,10 @@ class _Rotors:
         self.wmin, self.wmax = np.zeros((n, k)), np.zeros((n, k))
         self.lag = np.zeros((n, 1))  # e^{−dt/τ}
         eta = np.zeros((n, 1))
-        self.radius_m = np.zeros((n, 1))
+        radius_m = np.zeros(n)
         c_xy, c_z = np.zeros(n), np.zeros(n)
         kappa, kh, p0w3 = np.zeros(n), np.zeros(n), np.zeros((n, k))
+        k0, kl, two_rho_a = np.zeros((n, k)), np.zeros((n, k)), np.zeros(n)
         rho = AIR_DENSITY_KGPM3
         for i, af in enumerate(afs):
             m = af.n_rotors
@@ -541,41 +636,40 @@ class _Rotors:
             self.wmax[i, :m] = af.max_rotor_speed_radps
             self.lag[i, 0] = math.exp(-dt / af.motor_tau_s)
             eta[i, 0] = af.powertrain_efficiency
-            self.radius_m[i, 0] = af.rotor_radius_m
+            radius_m[i] = af.rotor_radius_m
             c_xy[i] = af.drag_coeff_xy_n_per_mps2
             c_z[i] = af.drag_coeff_z_n_per_mps2
             kappa[i] = 1.0 + af.induced_power_factor
             kh[i] = af.rotor_drag_coeff_kg_per_rad
+            k0[i, :m], kl[i, :m], two_rho_a[i] = rotor_inflow_coeffs(af)
             # P0 / ω³ = (δ/8) ρ s π R² R³ (Zeng et al. 2019, per rotor)
             r5 = af.rotor_radius_m**5
             p0w3[i, :m] = af.profile_drag_coeff / 8.0 * rho * af.blade_solidity * math.pi * r5
-        # Rotor aerodynamics (see _inflow_kernel): v_h = sqrt(T / (2 ρ π R²)) = c ω with
-        # T = kf ω² (no ground effect in the power), and the held power coefficients.
-        self.kf = kf
-        self.vh_per_w = np.sqrt(kf / (2.0 * rho * math.pi * self.radius_m**2))
+        # Rotor aerodynamics (see _inflow_kernel, rotor_inflow_coeffs and docs/physics.md):
+        # T = k0 ω² (1 + 3/2 μ²) − k_λ ω (u_z + v_i), static thrust kf ω².
+        self.radius = radius_m
+        self.k0, self.kl, self.two_rho_a = k0, kl, two_rho_a
+        self.t_ratio = np.where(self.mask, kf / np.where(self.mask, k0, 1.0), 0.0)
         self.p0_per_w3 = p0w3
-        self.inv_r2 = 1.0 / self.radius_m[:, 0] ** 2
         self.inv_eta = 1.0 / eta[:, 0]
-        self.kappa_over_eta = kappa * self.inv_eta
+        self.kappa = kappa
         self.neg_kh = -kh  # (n,); zeroed when out
-        # Still air: x = 1, u = 0 (hover): P = (κ kf v_h/ω + P0/ω³) ω³ / η.
-        self.pa = np.ascontiguousarray(
-            (self.kappa_over_eta[:, None] * kf * self.vh_per_w) + p0w3 * self.inv_eta[:, None]
-        )
-        self.pb = np.zeros((n, k))
-        self.pc = np.zeros((n, k))
+        self.pabcd = np.zeros((4, n, k))  # held power coefficients (set at each refresh)
         self.wh_per_w_step = dt / 3600.0  # energy of one step at 1 W, Wh
         self.neg_drag_c = -np.stack([c_xy, c_xy, c_z], axis=1)  # (n, 3); rows zeroed when out
-        # Wrench per ω² (before ground effect): columns Fx Fy Fz τx τy τz, (n, k, 6).
-        # r × (0, 0, T) = (y T, −x T, 0); reaction torque −s k_m ω² about body z.
-        base = np.zeros((n, k, 6))
-        base[:, :, 2] = kf
-        base[:, :, 3] = kf * self.rpos[:, :, 1]
-        base[:, :, 4] = -kf * self.rpos[:, :, 0]
-        self.wrench_thrust = base  # scaled by the ground-effect factor per rotor
+        # Thrust direction and lever arms per unit thrust: columns Fx Fy Fz τx τy τz,
+        # r × (0, 0, T) = (y T, −x T, 0); the reaction torque −s k_m ω² about body z.
+        self.thrust_dir = np.zeros((n, k, 6))
+        self.thrust_dir[:, :, 2] = self.mask
+        self.thrust_dir[:, :, 3] = self.rpos[:, :, 1]
+        self.thrust_dir[:, :, 4] = -self.rpos[:, :, 0]
+        self.thrust_dir[~self.mask] = 0.0
+        self.dir_ge = self.thrust_dir.copy()  # times the ground-effect factor
         self.wrench_react = np.zeros((n, k, 6))
         self.wrench_react[:, :, 5] = -spin * km
-        self.wrench_per_w2 = base + self.wrench_react
+        self.wrench_per_w2 = self.k0[:, :, None] * self.thrust_dir + self.wrench_react
+        self.wrench_per_w = np.zeros((n, k, 6))  # the inflow term t_l dir (each refresh)
+        self.held6 = np.zeros((n, 6))  # held aerodynamic force + thrust constants
         self._lag_pow_cache: dict[int, NDArray[np.float64]] = {}
 
     def lag_powers(self, m: int) -> NDArray[np.float64]:
@@ -592,8 +686,18 @@ class _Rotors:
         of the centres and attitudes ``rot`` (n, 3, 3)."""
         # Rotor height above ground: z + (R r_i)_z = z + R[2, :] · r_i
         h = z_m + np.einsum("nj,nkj->nk", rot[:, 2, :], self.rpos)
-        ge = ground_effect_factor(h, self.radius_m)
-        self.wrench_per_w2 = self.wrench_thrust * ge[:, :, None] + self.wrench_react
+        ge = ground_effect_factor(h, self.radius[:, None])
+        self.dir_ge = self.thrust_dir * ge[:, :, None]
+        self.wrench_per_w2 = self.k0[:, :, None] * self.dir_ge + self.wrench_react
+
+    def inflow(self, s: _StateCache, wind: NDArray[np.float64], w: NDArray[np.float64]) -> None:
+        """The held rotor terms of the next block from state ``s``, ``wind`` (n, 3) m/s and
+        the rotor speeds ``w`` (n, k) rad/s (:func:`_inflow_kernel`; adds the H-force)."""
+        _inflow_kernel(
+            s.x, wind, s.rot9, w, self.k0, self.kl, self.two_rho_a, self.t_ratio, self.dir_ge,
+            self.p0_per_w3, self.radius, self.kappa, self.inv_eta, self.neg_kh, s.aero6,
+            self.held6, self.wrench_per_w, self.pabcd,
+        )  # fmt: skip
 
     def switch_off(self, i: int) -> None:
         """No more thrust or drag for drone ``i``: a zero speed range makes the motor
@@ -602,6 +706,11 @@ class _Rotors:
         self.wmax[i] = 0.0
         self.neg_drag_c[i] = 0.0
         self.neg_kh[i] = 0.0
+        self.k0[i] = 0.0  # no thrust terms, no thrust power while spinning down
+        self.kl[i] = 0.0
+        self.held6[i] = 0.0
+        self.wrench_per_w[i] = 0.0
+        self.pabcd[:, i] = 0.0  # no power from the held constant either
 
 
 class _StateCache:
@@ -1014,8 +1123,8 @@ class MultirotorSwarm:
         # The battery can only run out inside this block if it has run out at its end;
         # then (rarely) the energy is updated and checked on every step.
         check_battery = _block_kernel(
-            cmd, self._w, r.wmin, r.wmax, r.lag_powers(m), r.wrench_per_w2, self._s.aero6,
-            r.pa, r.pb, r.pc, r.wh_per_w_step, self._energy_wh, self.battery_wh,
+            cmd, self._w, r.wmin, r.wmax, r.lag_powers(m), r.wrench_per_w2, r.wrench_per_w,
+            r.held6, r.pabcd, r.wh_per_w_step, self._energy_wh, self.battery_wh,
             wrench, power, e, w_end,
         )  # fmt: skip
         cid = self._cid
@@ -1089,22 +1198,19 @@ class MultirotorSwarm:
                 self._take_out(i, reason, detail)
             flags = _aero_kernel(*args, self._speed_sq_screen, False, s.aero6)
         r = self._rotors
-        _inflow_kernel(
-            s.x, wind, s.rot9, self._w, r.kf, r.vh_per_w, r.p0_per_w3, r.inv_r2,
-            r.kappa_over_eta, r.inv_eta, r.neg_kh, s.aero6, r.pa, r.pb, r.pc,
-        )  # fmt: skip
+        if self.ground_effect:
+            r.ground_effect(s.pos[:, 2:3], s.rot)
+        r.inflow(s, wind, self._w)
         # A NaN wind must not reach PyBullet: the held force is cleaned first.
-        if flags == 2:
-            for c in (r.pa, r.pb, r.pc):
-                np.nan_to_num(c, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-            aero = s.aero_body
-            bad = np.flatnonzero(~np.isfinite(aero).all(axis=1) & alive)
-            details = [(int(i), f"aerodynamic force {aero[i]}") for i in bad]
-            np.nan_to_num(aero, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        if flags == 2 or not np.isfinite(r.held6).all():
+            np.nan_to_num(r.pabcd, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            np.nan_to_num(r.wrench_per_w, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            bad = np.flatnonzero(~np.isfinite(r.held6).all(axis=1) & alive)
+            details = [(int(i), f"aerodynamic force {s.aero_body[i]}") for i in bad]
+            np.nan_to_num(r.held6, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            np.nan_to_num(s.aero_body, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             for i, detail in details:
                 self._take_out(i, OutReason.NON_FINITE, detail)
-        if self.ground_effect:
-            self._rotors.ground_effect(s.pos[:, 2:3], s.rot)
 
     def _check_contacts(self, contacts: Sequence[Sequence[object]] | None = None) -> None:
         """Classify the contacts of the last step: landing, impact, obstacle, collision.

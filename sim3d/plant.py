@@ -253,7 +253,10 @@ class PhysicsPlant:
         self._dt = 1.0 / self.physics_hz
         self._k = 0  # global physics step
         self._world = World(
-            self.physics_hz, obstacles=spec.area.obstacles, obstacle_height_m=pc.obstacle_height_m
+            self.physics_hz,
+            obstacles=spec.area.obstacles,
+            obstacle_height_m=pc.obstacle_height_m,
+            substeps=pc.substeps,
         )
         airframes = [load_airframe(m) for m in spec.fleet.model]
         bodies = DroneBodies.of(airframes)

@@ -22,6 +22,7 @@ from types import ModuleType, TracebackType
 
 import numpy as np
 
+from chaoswarm.core import limits as L
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
 
@@ -50,7 +51,7 @@ def _import_pybullet() -> ModuleType:
 
 p = _import_pybullet()
 
-__all__ = ["DEFAULT_PHYSICS_HZ", "G_MPS2", "World", "check_rates"]
+__all__ = ["DEFAULT_PHYSICS_HZ", "DEFAULT_SUBSTEPS", "G_MPS2", "World", "check_rates"]
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +61,9 @@ except ImportError:  # pragma: no cover - only before the airframe module exists
     G_MPS2 = 9.80665
 
 DEFAULT_PHYSICS_HZ = 240
+#: PyBullet integrator sub-steps per physics step (forces held over them): 2 halves the
+#: semi-implicit Euler attitude error to ≤ 2 % at 240 Hz (docs/physics.md, step accuracy)
+DEFAULT_SUBSTEPS = 2
 _DEFAULT_RATE_KEYS = ("physics.autopilot_hz", "physics.engine_hz")
 
 
@@ -136,6 +140,9 @@ class World:
         Circular obstacles to extrude into static cylinders (centres and radii in metres).
     obstacle_height_m
         Height of every obstacle cylinder, metres.
+    substeps
+        PyBullet integrator sub-steps per physics step (1..16): the rigid body is
+        integrated at ``substeps * physics_hz`` with the applied forces held.
 
     Notes
     -----
@@ -151,8 +158,13 @@ class World:
         ground: bool = True,
         obstacles: Obstacles | None = None,
         obstacle_height_m: float = 60.0,
+        substeps: int = DEFAULT_SUBSTEPS,
     ) -> None:
         check_rates(physics_hz)
+        if isinstance(substeps, bool) or substeps not in range(1, L.MAX_SUBSTEPS + 1):
+            raise ScenarioError(
+                "physics.substeps", substeps, f"an integer in [1, {L.MAX_SUBSTEPS}]"
+            )
         if not (math.isfinite(gravity_mps2) and gravity_mps2 >= 0):
             raise ScenarioError("physics.gravity_mps2", gravity_mps2, "a finite number >= 0")
         if not (math.isfinite(obstacle_height_m) and obstacle_height_m > 0):
@@ -169,10 +181,16 @@ class World:
         cid = self._cid
         p.setTimeStep(self.dt_s, physicsClientId=cid)
         p.setGravity(0.0, 0.0, -self.gravity_mps2, physicsClientId=cid)
-        # Deterministic solver settings: one sub-step, fixed iterations (PyBullet defaults,
-        # stated explicitly so a change of default cannot silently change trajectories).
+        # Deterministic solver settings, stated explicitly so that a change of PyBullet's
+        # defaults cannot silently change trajectories: fixed iterations, and `substeps`
+        # integrator steps of dt / substeps per stepSimulation (external forces are applied
+        # over every sub-step; 0 and 1 both mean one).
+        self.substeps = int(substeps)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=self.dt_s, numSubSteps=0, numSolverIterations=50, physicsClientId=cid
+            fixedTimeStep=self.dt_s,
+            numSubSteps=0 if self.substeps == 1 else self.substeps,
+            numSolverIterations=50,
+            physicsClientId=cid,
         )
         self.ground_id: int | None = None
         if ground:

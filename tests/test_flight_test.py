@@ -27,10 +27,10 @@ from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, EstimatedS
 from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
-from chaoswarm.plants.energy import PowerModel
 from sim3d.commands import airframe_command, flight_test_command
 from sim3d.flight_test import FlightTestResult, designed_gains, flight_test, step_metrics
 from sim3d.multirotor import MultirotorSwarm, OutReason
+from sim3d.trim import level_trim
 from sim3d.vehicle_adapter import vehicle_params
 from sim3d.world import World
 
@@ -111,10 +111,11 @@ def test_velocity_loop_converges_in_a_10_mps_wind(windy: FlightTestResult) -> No
     assert r.wind_estimate_error_mps < 0.5
     # Holding station in a 10 m/s wind is flying at 10 m/s airspeed: translational lift
     # makes it cheaper than hover (the drag, balanced by tilting, costs less than the
-    # induced power saved), and it costs what the grid's forward-flight model says.
+    # induced power saved), and it costs what the level trim of the same laws says
+    # (sim3d.trim; the grid's model is 10 % higher there, docs/physics.md).
     assert r.hover_power_w < r.hover_power_model_w
-    model_w = float(PowerModel.from_airframe(load_airframe("matrice300")).power_w(10.0))
-    assert r.hover_power_w == pytest.approx(model_w, rel=0.1)
+    trim_w = level_trim(load_airframe("matrice300"), 10.0).power_w
+    assert r.hover_power_w == pytest.approx(trim_w, rel=0.02)
 
 
 def test_design_margins_hold_for_every_airframe() -> None:

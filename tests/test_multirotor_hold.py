@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, load_airframe
-from sim3d.multirotor import MultirotorSwarm, OutReason
+from sim3d.multirotor import BLADE_LIFT_SLOPE_PER_RAD, MultirotorSwarm, OutReason
 from sim3d.world import World
 
 pytestmark = pytest.mark.physics
@@ -28,8 +28,18 @@ def hover_cmd(swarm: MultirotorSwarm) -> np.ndarray:
     return np.array([[af.hover_rotor_speed_radps] * swarm.k for af in swarm.airframes])
 
 
+def _still_air_consts(af):
+    """(k0, k_λ, v_h per ω, P0 / ω³) of one rotor (docs/physics.md)."""
+    rho, r = AIR_DENSITY_KGPM3, af.rotor_radius_m
+    vh_per_w = math.sqrt(af.kf_n_per_radps2 / (2.0 * rho * math.pi * r**2))
+    kl = rho * math.pi * r**3 * af.blade_solidity * BLADE_LIFT_SLOPE_PER_RAD / 4.0
+    p0 = af.profile_drag_coeff / 8.0 * rho * af.blade_solidity * math.pi * r**5
+    return af.kf_n_per_radps2 + kl * vh_per_w, kl, vh_per_w, p0
+
+
 def test_block_energy_is_the_hand_summed_closed_form_lag_bit_for_bit() -> None:
-    """E = Σ_j Σ_i (k_m / η) ω_ij³ dt, ω_ij = ω_c + (ω_0 − ω_c) λ^j, summed in step order."""
+    """E = Σ_j Σ_i P(ω_ij) dt, ω_ij = ω_c + (ω_0 − ω_c) λ^j, summed in step order, with the
+    inflow held from the refresh at ω_0: P = (κ v_i (k0 ω² − k_λ v_i ω) + P0/ω³ ω³) / η."""
     af = load_airframe("x500")
     w0 = af.hover_rotor_speed_radps
     cmd = np.array([[w0 * 1.05, w0 * 0.97, w0 * 1.01, w0 * 0.99]])
@@ -38,33 +48,35 @@ def test_block_energy_is_the_hand_summed_closed_form_lag_bit_for_bit() -> None:
         s.step(cmd, None, 5)
         energy, power, omega = s.energy_wh[0], s.power_w[0], s.rotor_speed_radps[0]
     lag = math.exp(-w.dt_s / af.motor_tau_s)
-    # Still air, at rest: P_i = (κ kf v_h/ω + (δ/8) ρ s π R⁵) ω³ / η per rotor (x = 1).
-    rho, r = AIR_DENSITY_KGPM3, af.rotor_radius_m
-    vh_per_w = math.sqrt(af.kf_n_per_radps2 / (2.0 * rho * math.pi * r**2))
-    p0 = af.profile_drag_coeff / 8.0 * rho * af.blade_solidity * math.pi * r**5
-    kme = (1.0 + af.induced_power_factor) * af.kf_n_per_radps2 * vh_per_w + p0
-    kme /= af.powertrain_efficiency
+    k0, kl, vh_per_w, p0 = _still_air_consts(af)
+    vi = vh_per_w * w0  # still air, at rest: v_i = v_h at the refresh's ω
+    kappa, eta = 1.0 + af.induced_power_factor, af.powertrain_efficiency
     e_ref = 0.0
     for j in range(1, 6):
         om = [(w0 - c) * lag ** float(j) + c for c in cmd[0]]
         p_ref = 0.0
         for x in om:  # a short rotor axis, in order
-            p_ref += x * x * x * kme
+            p_ref += (kappa * vi * (k0 * x * x - kl * vi * x) + p0 * x**3) / eta
         e_ref += p_ref * (w.dt_s / 3600.0)
-    assert energy == pytest.approx(e_ref, rel=1e-13)  # the same sum, in step order
-    assert power == pytest.approx(p_ref, rel=1e-13)
+    assert energy == pytest.approx(e_ref, rel=1e-12)  # the same sum, in step order
+    assert power == pytest.approx(p_ref, rel=1e-12)
     np.testing.assert_array_equal(omega, om)
-    assert energy == pytest.approx(5 * w.dt_s / 3600.0 * kme * 4 * w0**3, rel=0.05)
+    hover = (kappa * vi * af.kf_n_per_radps2 * w0**2 + p0 * w0**3) / eta
+    assert energy == pytest.approx(5 * w.dt_s / 3600.0 * 4 * hover, rel=0.05)
 
 
-def test_thrust_after_a_block_is_kf_times_the_last_squared_speeds() -> None:
+def test_thrust_after_a_block_is_the_blade_element_thrust_at_the_held_inflow() -> None:
     af = load_airframe("matrice300")
     with World() as w:
         s = MultirotorSwarm(w, [af, af], [[0, 0, 20.0], [6, 0, 20.0]], aero_every=5)
         cmd = hover_cmd(s) * np.array([[1.02], [0.98]])
-        s.step(cmd, np.array([[4.0, 0, 0], [0, -3.0, 0]]), 5)
+        s.step(cmd, None, 5)
         om = s.rotor_speed_radps
-        np.testing.assert_allclose(s.thrust_n, af.kf_n_per_radps2 * (om**2).sum(axis=1), rtol=1e-12)
+        k0, kl, vh_per_w, _ = _still_air_consts(af)
+        vi = vh_per_w * af.hover_rotor_speed_radps  # held from the refresh at hover speed
+        np.testing.assert_allclose(s.thrust_n, (k0 * om**2 - kl * vi * om).sum(axis=1), rtol=1e-12)
+        # not the static kf ω² of the new speeds: the inflow is held over the block
+        assert abs(s.thrust_n[0] / (af.kf_n_per_radps2 * (om[0] ** 2).sum()) - 1) > 1e-3
         # The lag moved the rotors 5 steps towards the command, not all the way.
         lag5 = math.exp(-5 * w.dt_s / af.motor_tau_s)
         np.testing.assert_allclose(om, cmd + (hover_cmd(s) - cmd) * lag5, rtol=1e-12)

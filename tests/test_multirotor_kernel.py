@@ -69,7 +69,7 @@ def drag_numpy(vel, wind, neg_drag_c, rot):
     return np.matmul(coef[:, None, :], rot)[:, 0, :]
 
 
-def block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, pabc, wh, energy, battery, m):
+def block_numpy(cmd, w0, wmin, wmax, lag, wpw2, wpw, held6, pabcd, wh, energy, battery, m):
     """The replaced numpy block: lag, wrench, power, energy of m held steps."""
     n, k = cmd.shape
     lag_pow = lag[None, :, None] ** np.arange(1, m + 1, dtype=np.float64)[:, None, None]
@@ -77,9 +77,10 @@ def block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, pabc, wh, energy, battery
     w = (w0 - wc) * np.broadcast_to(lag_pow, (m, n, k))
     w += wc
     w2 = w * w
-    wrench = np.matmul(w2.transpose(1, 0, 2), wpw2).transpose(1, 0, 2) + aero6
-    pa, pb, pc = pabc
-    power = np.maximum(((pa * w + pb) * w + pc) * w, 0.0).sum(axis=2)
+    wrench = np.matmul(w2.transpose(1, 0, 2), wpw2).transpose(1, 0, 2)
+    wrench += np.matmul(w.transpose(1, 0, 2), wpw).transpose(1, 0, 2) + held6
+    pa, pb, pc, pd = pabcd
+    power = np.maximum(((pa * w + pb) * w + pc) * w + pd, 0.0).sum(axis=2)
     e = power * wh
     e[0] += energy
     np.add.accumulate(e, axis=0, out=e)
@@ -234,14 +235,16 @@ def test_block_kernel_equals_the_numpy_block(seed: int, n: int, m: int) -> None:
     lag = rng.uniform(0.5, 0.999, n)
     wpw2 = rng.normal(0.0, 1e-5, (n, k, 6))
     wpw2[pad] = 0.0
-    aero6 = np.zeros((n, 6))
-    aero6[:, :3] = rng.normal(0.0, 2.0, (n, 3))
-    aero6[out] = 0.0
+    wpw = rng.normal(0.0, 1e-3, (n, k, 6))  # the inflow term, linear in ω
+    wpw[pad] = 0.0
+    held6 = rng.normal(0.0, 2.0, (n, 6))
+    held6[out] = 0.0
     kme = np.where(pad, 0.0, rng.uniform(1e-8, 1e-6, (n, 1)))
-    # b (climb) of either sign, so that some rotors windmill (clipped at 0), c >= 0
+    # b (climb) of either sign, so that some rotors windmill (clipped at 0), c, d >= 0
     kb = np.where(pad, 0.0, rng.uniform(-1e-3, 1e-3, (n, 1)))
     kc = np.where(pad, 0.0, rng.uniform(0.0, 1e-2, (n, 1)))
-    pabc = (kme, kb, kc)
+    kd = np.where(pad | out[:, None], 0.0, rng.uniform(0.0, 1.0, (n, 1)))
+    pabcd = np.ascontiguousarray(np.stack(np.broadcast_arrays(kme, kb, kc, kd)))
     wh = 1.0 / 240.0 / 3600.0
     energy = rng.uniform(0.0, 50.0, n)
     battery = energy + rng.uniform(-0.01, 0.02, n)
@@ -249,13 +252,13 @@ def test_block_kernel_equals_the_numpy_block(seed: int, n: int, m: int) -> None:
     w_end = np.empty((n, k))
     lag_pow = lag[None, :] ** np.arange(1, m + 1, dtype=np.float64)[:, None]
     empty = _block_kernel(
-        cmd, w0, wmin, wmax, lag_pow, wpw2, aero6, *pabc, wh, energy, battery, wrench, power, e,
-        w_end,
+        cmd, w0, wmin, wmax, lag_pow, wpw2, wpw, held6, pabcd, wh, energy, battery, wrench,
+        power, e, w_end,
     )  # fmt: skip
-    ref = block_numpy(cmd, w0, wmin, wmax, lag, wpw2, aero6, pabc, wh, energy, battery, m)
+    ref = block_numpy(cmd, w0, wmin, wmax, lag, wpw2, wpw, held6, pabcd, wh, energy, battery, m)
     np.testing.assert_array_equal(w_end, ref[3])  # same operations, same order
     w2max = (np.maximum(wmax, w0) ** 2).max(axis=1)[None, :, None]
-    _assert_within(wrench, ref[0], 1e-15 * w2max * 6 * 1e-5 * 8)
+    _assert_within(wrench, ref[0], 1e-15 * (w2max * 6 * 1e-5 * 8 + 2e4))
     np.testing.assert_allclose(power, ref[1], rtol=1e-15, atol=0)
     np.testing.assert_allclose(e, ref[2], rtol=1e-15, atol=0)
     if not np.any(np.abs(e[-1] - battery) < 1e-12):  # clear of the knife edge
@@ -280,15 +283,16 @@ def test_block_energy_is_the_step_ordered_sum_bit_for_bit() -> None:
     )
     _block_kernel(
         cmd, w0, np.zeros((1, 4)), np.full((1, 4), 1e4), lag_pow, np.zeros((1, 4, 6)),
-        np.zeros((1, 6)), np.full((1, 4), kme), np.zeros((1, 4)), np.zeros((1, 4)), wh, np.array([1.25]), np.array([1e9]),
-        wrench, power, e, w_end,
+        np.zeros((1, 4, 6)), np.zeros((1, 6)),
+        np.stack([np.full((1, 4), kme), np.zeros((1, 4)), np.zeros((1, 4)), np.zeros((1, 4))]),
+        wh, np.array([1.25]), np.array([1e9]), wrench, power, e, w_end,
     )  # fmt: skip
     e_ref = 1.25
     for j in range(m):
         p_ref = 0.0
         for c, a in zip(cmd[0], w0[0], strict=True):
             w = (a - c) * lag_pow[j, 0] + c
-            p_ref += max(((kme * w + 0.0) * w + 0.0) * w, 0.0)
+            p_ref += max(((kme * w + 0.0) * w + 0.0) * w + 0.0, 0.0)
         e_ref += p_ref * wh
         assert power[j, 0] == p_ref and e[j, 0] == e_ref
 

@@ -11,7 +11,13 @@ import pybullet as p
 import pytest
 
 from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, G_MPS2, load_airframe
-from sim3d.multirotor import VRS_FIT, MultirotorSwarm, induced_velocity_ratio
+from sim3d.multirotor import (
+    BLADE_LIFT_SLOPE_PER_RAD,
+    VRS_FIT,
+    MultirotorSwarm,
+    induced_velocity_ratio,
+    rotor_thrust,
+)
 from sim3d.world import World
 
 RHO = AIR_DENSITY_KGPM3
@@ -74,19 +80,96 @@ def test_one_rotor_hover_power_is_momentum_theory_ideal_power_plus_profile(model
         assert v_h == pytest.approx(math.sqrt(2.0 * G_MPS2 / 4 / (2 * RHO * math.pi * r * r)))
 
 
-def test_climb_adds_thrust_times_climb_rate_and_lowers_the_induced_power() -> None:
-    af = load_airframe("x500")
-    p_hover, _, _ = _one(af)
-    p_climb, _, v = _one(af, vel=(0.0, 0.0, 2.0))
-    vc = v[2]  # 2 m/s less one step of vertical drag
-    t = af.weight_n / af.n_rotors
+def _rotor_consts(af):
+    """(k0, k_λ, 2 ρ A) of one rotor of ``af``, from the hand formulas of docs/physics.md."""
     r = af.rotor_radius_m
-    v_h = math.sqrt(t / (2.0 * RHO * math.pi * r * r))
-    c = vc / v_h
-    v_i = v_h * (-c / 2 + math.sqrt(c * c / 4 + 1))
+    two_rho_a = 2.0 * RHO * math.pi * r * r
+    kl = RHO * math.pi * r**3 * af.blade_solidity * BLADE_LIFT_SLOPE_PER_RAD / 4.0
+    k0 = af.kf_n_per_radps2 + kl * math.sqrt(af.kf_n_per_radps2 / two_rho_a)
+    return k0, kl, two_rho_a
+
+
+def _axial_thrust(af, w, vc):
+    """Combined blade-element / momentum thrust in axial flight, closed form: with
+    s = V_c + v_i, T = 2ρA (s − V_c) s = k0 ω² − k_λ ω s, a quadratic in s."""
+    k0, kl, a2 = _rotor_consts(af)
+    b = kl * w - a2 * vc
+    s = (-b + math.sqrt(b * b + 4.0 * a2 * k0 * w * w)) / (2.0 * a2)
+    return k0 * w * w - kl * w * s, s - vc
+
+
+@pytest.mark.parametrize("model", ["crazyflie", "x500", "matrice300"])
+def test_static_thrust_is_kf_omega_squared_at_every_rotor_speed(model: str) -> None:
+    af = load_airframe(model)
+    k0, kl, a2 = _rotor_consts(af)
+    for w in (0.3, 1.0, 1.4):
+        w *= af.hover_rotor_speed_radps
+        t, vi = rotor_thrust(k0 * w * w, kl * w, 0.0, 0.0, a2, 0.5 * k0 * w * w)
+        assert t == pytest.approx(af.kf_n_per_radps2 * w * w, rel=1e-12)
+        assert vi == pytest.approx(math.sqrt(t / a2), rel=1e-12)  # v_h
+
+
+@pytest.mark.parametrize("vc", [-0.5, 0.5, 2.0, 5.0])
+def test_axial_flight_thrust_is_the_closed_form_bemt_momentum_root(vc: float) -> None:
+    af = load_airframe("x500")
+    k0, kl, a2 = _rotor_consts(af)
+    w = af.hover_rotor_speed_radps
+    t, vi = rotor_thrust(k0 * w * w, kl * w, 0.0, vc, a2, k0 * w * w)
+    if vc > 0:
+        t_ref, vi_ref = _axial_thrust(af, w, vc)
+        assert t == pytest.approx(t_ref, rel=1e-10) and vi == pytest.approx(vi_ref, rel=1e-10)
+        assert t < af.kf_n_per_radps2 * w * w  # climbing at fixed ω loses thrust
+    else:  # slow descent (the VRS fit): a consistent root, more thrust than at hover
+        assert t == pytest.approx(k0 * w * w - kl * w * (vc + vi), rel=1e-12)
+        assert t > af.kf_n_per_radps2 * w * w
+
+
+def test_level_flight_gains_translational_lift_the_quartic_root() -> None:
+    """u_z = 0: (k0 ω² (1 + 3/2 μ²) − k_λ ω v)² = (2ρA)² v² (V² + v²), a quartic in v."""
+    af = load_airframe("matrice300")
+    k0, kl, a2 = _rotor_consts(af)
+    w = af.hover_rotor_speed_radps
+    for speed in (2.0, 5.0, 10.0):
+        base = k0 * w * w * (1.0 + 1.5 * (speed / (w * af.rotor_radius_m)) ** 2)
+        t, vi = rotor_thrust(base, kl * w, speed, 0.0, a2, k0 * w * w)
+        c2, c1 = (kl * w) ** 2, -2.0 * base * kl * w
+        roots = np.roots([a2 * a2, 0.0, a2 * a2 * speed**2 - c2, -c1, -base * base])
+        v = [x.real for x in roots if abs(x.imag) < 1e-9 and x.real > 0 and base > kl * w * x.real]
+        assert len(v) == 1 and vi == pytest.approx(v[0], rel=1e-9)
+        assert t == pytest.approx(base - kl * w * vi, rel=1e-12)
+        assert t > af.kf_n_per_radps2 * w * w  # translational lift
+
+
+def test_effective_climb_sensitivity_is_the_hand_derivative() -> None:
+    """dT/dV_c at hover, climbing = −k_λ ω / (2 (1 + K)), K = k_λ ω / (4 ρ A v_h) (by hand:
+    dT = −k_λ ω ds and dT = 2ρA v_h (2 ds − dV_c) at s = v_h): the number docs/physics.md
+    compares with RotorPy's k_z."""
+    af = load_airframe("crazyflie")
+    k0, kl, a2 = _rotor_consts(af)
+    w = af.hover_rotor_speed_radps
+    h = 1e-5  # one-sided: the climb branch (descent is the measured VRS fit)
+    tp, _ = rotor_thrust(k0 * w * w, kl * w, 0.0, 2 * h, a2, k0 * w * w)
+    tm, _ = rotor_thrust(k0 * w * w, kl * w, 0.0, h, a2, k0 * w * w)
+    vh = math.sqrt(af.kf_n_per_radps2 * w * w / a2)
+    big_k = kl * w / (2.0 * a2 * vh)
+    assert (tp - tm) / h == pytest.approx(-kl * w / (2.0 * (1.0 + big_k)), rel=1e-3)
+
+
+def test_plant_climb_at_fixed_rotor_speed_loses_thrust_and_draws_t_times_inflow() -> None:
+    af = load_airframe("x500")
+    _, s_hover, _ = _one(af)
+    p_climb, s, v = _one(af, vel=(0.0, 0.0, 2.0))
+    vc = v[2]  # 2 m/s less one step of vertical drag
+    w = af.hover_rotor_speed_radps
+    t, vi = _axial_thrust(af, w, vc)
+    n = af.n_rotors
+    assert s.thrust_n[0] == pytest.approx(n * t, rel=1e-9)
+    assert s_hover.thrust_n[0] == pytest.approx(af.weight_n, rel=1e-12)
+    profile = af.profile_drag_coeff / 8.0 * RHO * af.blade_solidity * math.pi
+    profile *= af.rotor_radius_m**5 * w**3
     kappa = 1.0 + af.induced_power_factor
-    d = af.n_rotors * t * (kappa * (v_i - v_h) + vc) / af.powertrain_efficiency
-    assert p_climb - p_hover == pytest.approx(d, rel=1e-9)
+    ref = n * ((kappa * vi + vc) * t + profile) / af.powertrain_efficiency
+    assert p_climb == pytest.approx(ref, rel=1e-9)
 
 
 def test_fast_descent_windmills_and_the_motors_draw_no_negative_power() -> None:
@@ -121,12 +204,17 @@ def _step_accuracy():
 
 
 def test_roll_and_climb_steps_match_the_rigid_body_solution_at_the_default_rate() -> None:
-    """Constant torque: p = α t exactly; φ = ½ α t² with semi-implicit Euler's error dt/t
-    (φ_n = ½ α dt² n (n + 1)), 1/48 at 240 Hz over 0.2 s. Climb within 0.5 % of the
-    quadratic-drag closed form."""
+    """Constant torque: p = α t; φ = ½ α t² with semi-implicit Euler's error dt/t
+    (φ_n = ½ α dt² n (n + 1)): 1/96 with the default 2 integrator sub-steps at 240 Hz over
+    0.2 s (the ≤ 2 % criterion), 1/48 with one. (p is exact to 2e-5: the +0.04 % thrust of
+    the differential climbs a little, which the static formula ignores.) The climb within
+    0.5 % of the ODE with the inflow-dependent thrust, integrated by scipy."""
     mod = _step_accuracy()
-    rate, rate_ref, phi, phi_ref = mod.roll_step(240)
-    assert rate == pytest.approx(rate_ref, rel=1e-12)
-    assert phi / phi_ref - 1.0 == pytest.approx(1.0 / 48.0, rel=1e-6)
-    dz, dz_ref = mod.climb_step(240)
+    with World(240) as w:
+        assert w.substeps == 2  # the default that the criterion is met with
+    for sub, err in ((2, 1.0 / 96.0), (1, 1.0 / 48.0)):
+        rate, rate_ref, phi, phi_ref = mod.roll_step(240, substeps=sub)
+        assert rate == pytest.approx(rate_ref, rel=1e-4)
+        assert phi / phi_ref - 1.0 == pytest.approx(err, rel=2e-3)
+    dz, dz_ref = mod.climb_step(240, substeps=2)
     assert dz == pytest.approx(dz_ref, rel=0.005)

@@ -56,6 +56,9 @@ def _nonneg(key: str, v: float, hi: float | None = None) -> None:
 @dataclass(frozen=True, slots=True)
 class PhysicsConfig:
     physics_hz: int = 240
+    #: PyBullet integrator sub-steps per physics step (forces held over them); 2 keeps the
+    #: attitude step error under 2 % at 240 Hz (docs/physics.md)
+    substeps: int = 2
     autopilot_hz: int = 48
     altitude_m: float = 30.0
     ground_effect: bool = False
@@ -70,6 +73,8 @@ class PhysicsConfig:
             raise ScenarioError(
                 "physics_hz", self.physics_hz, f"an integer in [1, {L.MAX_PHYSICS_HZ}]"
             )
+        if isinstance(self.substeps, bool) or not 1 <= self.substeps <= L.MAX_SUBSTEPS:
+            raise ScenarioError("substeps", self.substeps, f"an integer in [1, {L.MAX_SUBSTEPS}]")
         if self.autopilot_hz < 1 or self.physics_hz % self.autopilot_hz:
             raise ScenarioError(
                 "autopilot_hz",

@@ -92,6 +92,7 @@ MIN_GNSS_RATE_HZ = 0.01
 MAX_GNSS_RATE_HZ = 100.0
 #: Fastest physics rate, Hz.
 MAX_PHYSICS_HZ = 10_000
+MAX_SUBSTEPS = 16
 #: Most scheduled faults.
 MAX_FAULTS = 10_000
 

@@ -353,6 +353,9 @@ class Scenario:
                 del d["territory"][k]
         if self.targets == TargetsConfig():  # no people to find: fingerprints unchanged
             del d["targets"]
+        grid = self.mission.plant is PlantKind.GRID
+        if grid and self.physics.substeps == PhysicsConfig().substeps:  # grid: unchanged
+            del d["physics"]["substeps"]
         return d
 
     def fingerprint(self) -> str:
