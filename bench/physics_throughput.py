@@ -62,7 +62,7 @@ from sim3d.gnss import preset as gnss_preset
 from sim3d.multirotor import MultirotorSwarm, load_body
 from sim3d.vehicle_adapter import vehicle_params
 from sim3d.wind import ConstantWind, make_wind
-from sim3d.world import World, check_rates
+from sim3d.world import DEFAULT_SUBSTEPS, World, check_rates
 
 PHYSICS_HZ = 240
 AUTOPILOT_HZ = 48
@@ -311,6 +311,7 @@ def run(
         "bare_rtf": bare["steps"] / PHYSICS_HZ / bare["wall_s"],
         "model": model,
         "physics_hz": PHYSICS_HZ,
+        "substeps": DEFAULT_SUBSTEPS,
         "autopilot_hz": AUTOPILOT_HZ,
         "aero_every": PHYSICS_HZ // AUTOPILOT_HZ if aero_every is None else aero_every,
         "wind": wind_model,
