@@ -286,7 +286,9 @@ def induced_velocity_ratio(a: float, c: float) -> float:  # pragma: no cover - c
         axial = (k0 + c * (k1 + c * (k2 + c * (k3 + c * k4)))) / k0
     else:
         axial = -0.5 * c - math.sqrt(0.25 * c * c - 1.0)
-    return axial * _glauert_ratio(a, 0.0)
+    # level-flight Glauert in closed form: x² (a² + x²) = 1 → x² = 2 / (a² + sqrt(a⁴ + 4))
+    a2 = a * a
+    return axial * math.sqrt(2.0 / (a2 + math.sqrt(a2 * a2 + 4.0)))
 
 
 @njit(cache=True, inline="always")
@@ -325,23 +327,46 @@ def _induced_mps(t: float, uxy: float, uz: float, two_rho_a: float) -> float:  #
 
 @njit(cache=True)
 def rotor_thrust(
-    base: float, klw: float, uxy: float, uz: float, two_rho_a: float, t0: float
+    base: float, klw: float, uxy: float, uz: float, two_rho_a: float, v0: float
 ) -> tuple[float, float]:  # pragma: no cover - compiled
     """Blade-element thrust with momentum-theory inflow: the root T of
     T = base − klw (u_z + v_i(T)) and its induced velocity v_i (N, m/s).
 
     ``base`` = k0 ω² (1 + 3/2 μ²) and ``klw`` = k_λ ω (N, N·s/m) of the rotor, (``uxy``,
-    ``uz``) its airspeed (m/s, u_z > 0 climbing), ``two_rho_a`` = 2 ρ π R², ``t0`` the start
-    (the last solution). Secant iteration on T − F(T), which is increasing in T (F falls as
-    the inflow grows), to 1e-12 relative.
+    ``uz``) its airspeed (m/s, u_z > 0 climbing), ``two_rho_a`` = 2 ρ π R², ``v0`` a start
+    for v_i (the last solution; <= 0: none). For u_z >= 0 (Glauert's relation, exact):
+    Newton on g(v) = 2ρA v sqrt(u_xy² + (u_z + v)²) − (base − klw (u_z + v)), increasing
+    and convex in v > 0, to 1e-12 in v. For u_z < 0 (the empirical vortex-ring branch of
+    :func:`induced_velocity_ratio`): the secant method on T − F(T), to 1e-10 in T. A rotor
+    whose blade-element thrust at v_i = 0 is not positive (a fast climb) gets that thrust
+    and v_i = 0.
     """
-    ta = t0
-    ha = ta - (base - klw * (uz + _induced_mps(ta, uxy, uz, two_rho_a)))
+    t_free = base - klw * uz  # the thrust at v_i = 0
+    if uz >= 0.0:
+        if t_free <= 0.0:
+            return t_free, 0.0
+        v = v0 if v0 > 0.0 else math.sqrt(t_free / two_rho_a)
+        for _ in range(60):
+            s = uz + v
+            r = math.sqrt(uxy * uxy + s * s)
+            g = two_rho_a * v * r - (t_free - klw * v)
+            dv = g / (two_rho_a * (r + v * s / r) + klw)
+            v_new = v - dv
+            v = v_new if v_new > 0.0 else 0.5 * v
+            if abs(dv) <= 1e-12 * v:
+                break
+        return t_free - klw * v, v
+    ta = t_free - klw * v0 if v0 > 0.0 else base
+    va = _induced_mps(ta, uxy, uz, two_rho_a)
+    ha = ta - (t_free - klw * va)
+    if abs(ha) <= 1e-10 * max(abs(ta), 1e-12):  # the warm start is the root
+        return ta, va
     tb = ta - ha  # one fixed-point step
     for _ in range(40):
-        hb = tb - (base - klw * (uz + _induced_mps(tb, uxy, uz, two_rho_a)))
-        if abs(hb) <= 1e-12 * max(abs(tb), 1e-12) or hb == ha:
-            break
+        vb = _induced_mps(tb, uxy, uz, two_rho_a)
+        hb = tb - (t_free - klw * vb)
+        if abs(hb) <= 1e-10 * max(abs(tb), 1e-12) or hb == ha:
+            return tb, vb
         tc = tb - hb * (tb - ta) / (hb - ha)
         ta, ha, tb = tb, hb, tc
     return tb, _induced_mps(tb, uxy, uz, two_rho_a)
@@ -356,7 +381,7 @@ def _inflow_kernel(
     k0: NDArray[np.float64],
     kl: NDArray[np.float64],
     two_rho_a: NDArray[np.float64],
-    t_ratio: NDArray[np.float64],
+    v_prev: NDArray[np.float64],
     dir_ge: NDArray[np.float64],
     p0_per_w3: NDArray[np.float64],
     radius_m: NDArray[np.float64],
@@ -373,7 +398,7 @@ def _inflow_kernel(
     With u = Rᵀ (v − wind) the body-frame airspeed of drone i (``x`` (n, 13), ``wind``
     (n, 3), ``rot9`` (n, 9)) and ω the rotor speeds ``w`` (n, k), per rotor: solve
     :func:`rotor_thrust` at the current ω (``k0``, ``kl`` (n, k) k0 and k_λ, ``two_rho_a``
-    (n,), warm start ``t_ratio`` (n, k) = T / (k0 ω²), updated), then hold the inflow
+    (n,), warm start ``v_prev`` (n, k) the last v_i, updated), then hold the inflow
     v_in = u_z + v_i over the block: T(ω) = k0 ω² + t_l ω + t_c with t_l = −k_λ v_in
     (``w1`` (n, k, 6) = t_l × ``dir_ge``, the rotor's thrust direction and lever arms times
     its ground-effect factor) and t_c = 3/2 k0 min(u_xy²/R², ω²/4) (μ capped at 1/2, summed
@@ -388,7 +413,8 @@ def _inflow_kernel(
         uxy = math.sqrt(uxy2)
         inv_r2 = 1.0 / (radius_m[i] * radius_m[i])
         wsum = 0.0
-        c6 = np.zeros(6)
+        for c in range(6):
+            held6[i, c] = 0.0
         for r in range(k):
             wr = w[i, r]
             wsum += wr
@@ -396,14 +422,12 @@ def _inflow_kernel(
             tc = 1.5 * k0[i, r] * min(uxy2 * inv_r2, 0.25 * wr * wr)
             vi = 0.0
             if kw2 > 0.0:
-                t, vi = rotor_thrust(
-                    kw2 + tc, kl[i, r] * wr, uxy, uz, two_rho_a[i], t_ratio[i, r] * kw2
-                )
-                t_ratio[i, r] = t / kw2
+                _t, vi = rotor_thrust(kw2 + tc, kl[i, r] * wr, uxy, uz, two_rho_a[i], v_prev[i, r])
+                v_prev[i, r] = vi
             tl = -kl[i, r] * (uz + vi)
             for c in range(6):
                 w1[i, r, c] = tl * dir_ge[i, r, c]
-                c6[c] += tc * dir_ge[i, r, c]
+                held6[i, c] += tc * dir_ge[i, r, c]
             s = (kappa[i] * vi + uz) * inv_eta[i]
             p0 = p0_per_w3[i, r] * inv_eta[i]
             pabcd[0, i, r] = p0
@@ -413,7 +437,7 @@ def _inflow_kernel(
         aero6[i, 0] += neg_kh[i] * wsum * u0
         aero6[i, 1] += neg_kh[i] * wsum * u1
         for c in range(6):
-            held6[i, c] = aero6[i, c] + c6[c]
+            held6[i, c] += aero6[i, c]
 
 
 # -- compiled kernels --------------------------------------------------------------------
@@ -649,7 +673,7 @@ class _Rotors:
         # T = k0 ω² (1 + 3/2 μ²) − k_λ ω (u_z + v_i), static thrust kf ω².
         self.radius = radius_m
         self.k0, self.kl, self.two_rho_a = k0, kl, two_rho_a
-        self.t_ratio = np.where(self.mask, kf / np.where(self.mask, k0, 1.0), 0.0)
+        self.v_prev = np.zeros((n, k))  # the last induced velocity (warm start; 0: none)
         self.p0_per_w3 = p0w3
         self.inv_eta = 1.0 / eta[:, 0]
         self.kappa = kappa
@@ -694,7 +718,7 @@ class _Rotors:
         """The held rotor terms of the next block from state ``s``, ``wind`` (n, 3) m/s and
         the rotor speeds ``w`` (n, k) rad/s (:func:`_inflow_kernel`; adds the H-force)."""
         _inflow_kernel(
-            s.x, wind, s.rot9, w, self.k0, self.kl, self.two_rho_a, self.t_ratio, self.dir_ge,
+            s.x, wind, s.rot9, w, self.k0, self.kl, self.two_rho_a, self.v_prev, self.dir_ge,
             self.p0_per_w3, self.radius, self.kappa, self.inv_eta, self.neg_kh, s.aero6,
             self.held6, self.wrench_per_w, self.pabcd,
         )  # fmt: skip

@@ -52,7 +52,7 @@ def level_trim(af: Airframe, speed_mps: float) -> LevelTrim:
     def rotor(w: float, th: float) -> tuple[float, float, float, float]:
         ux, uz = v * math.cos(th), v * math.sin(th)
         base = k0 * w * w * (1.0 + 1.5 * min((ux / (w * r)) ** 2, 0.25))
-        t, vi = rotor_thrust(base, kl * w, ux, uz, two_rho_a, k0 * w * w)
+        t, vi = rotor_thrust(base, kl * w, ux, uz, two_rho_a, 0.0)
         return t, vi, ux, uz
 
     def residual(x: list[float]) -> list[float]:

@@ -104,7 +104,7 @@ def test_static_thrust_is_kf_omega_squared_at_every_rotor_speed(model: str) -> N
     k0, kl, a2 = _rotor_consts(af)
     for w in (0.3, 1.0, 1.4):
         w *= af.hover_rotor_speed_radps
-        t, vi = rotor_thrust(k0 * w * w, kl * w, 0.0, 0.0, a2, 0.5 * k0 * w * w)
+        t, vi = rotor_thrust(k0 * w * w, kl * w, 0.0, 0.0, a2, 0.0)
         assert t == pytest.approx(af.kf_n_per_radps2 * w * w, rel=1e-12)
         assert vi == pytest.approx(math.sqrt(t / a2), rel=1e-12)  # v_h
 
@@ -114,13 +114,13 @@ def test_axial_flight_thrust_is_the_closed_form_bemt_momentum_root(vc: float) ->
     af = load_airframe("x500")
     k0, kl, a2 = _rotor_consts(af)
     w = af.hover_rotor_speed_radps
-    t, vi = rotor_thrust(k0 * w * w, kl * w, 0.0, vc, a2, k0 * w * w)
+    t, vi = rotor_thrust(k0 * w * w, kl * w, 0.0, vc, a2, 0.0)
     if vc > 0:
         t_ref, vi_ref = _axial_thrust(af, w, vc)
         assert t == pytest.approx(t_ref, rel=1e-10) and vi == pytest.approx(vi_ref, rel=1e-10)
         assert t < af.kf_n_per_radps2 * w * w  # climbing at fixed ω loses thrust
     else:  # slow descent (the VRS fit): a consistent root, more thrust than at hover
-        assert t == pytest.approx(k0 * w * w - kl * w * (vc + vi), rel=1e-12)
+        assert t == pytest.approx(k0 * w * w - kl * w * (vc + vi), rel=1e-9)
         assert t > af.kf_n_per_radps2 * w * w
 
 
@@ -131,7 +131,7 @@ def test_level_flight_gains_translational_lift_the_quartic_root() -> None:
     w = af.hover_rotor_speed_radps
     for speed in (2.0, 5.0, 10.0):
         base = k0 * w * w * (1.0 + 1.5 * (speed / (w * af.rotor_radius_m)) ** 2)
-        t, vi = rotor_thrust(base, kl * w, speed, 0.0, a2, k0 * w * w)
+        t, vi = rotor_thrust(base, kl * w, speed, 0.0, a2, 0.0)
         c2, c1 = (kl * w) ** 2, -2.0 * base * kl * w
         roots = np.roots([a2 * a2, 0.0, a2 * a2 * speed**2 - c2, -c1, -base * base])
         v = [x.real for x in roots if abs(x.imag) < 1e-9 and x.real > 0 and base > kl * w * x.real]
@@ -148,8 +148,8 @@ def test_effective_climb_sensitivity_is_the_hand_derivative() -> None:
     k0, kl, a2 = _rotor_consts(af)
     w = af.hover_rotor_speed_radps
     h = 1e-5  # one-sided: the climb branch (descent is the measured VRS fit)
-    tp, _ = rotor_thrust(k0 * w * w, kl * w, 0.0, 2 * h, a2, k0 * w * w)
-    tm, _ = rotor_thrust(k0 * w * w, kl * w, 0.0, h, a2, k0 * w * w)
+    tp, _ = rotor_thrust(k0 * w * w, kl * w, 0.0, 2 * h, a2, 0.0)
+    tm, _ = rotor_thrust(k0 * w * w, kl * w, 0.0, h, a2, 0.0)
     vh = math.sqrt(af.kf_n_per_radps2 * w * w / a2)
     big_k = kl * w / (2.0 * a2 * vh)
     assert (tp - tm) / h == pytest.approx(-kl * w / (2.0 * (1.0 + big_k)), rel=1e-3)
@@ -218,3 +218,31 @@ def test_roll_and_climb_steps_match_the_rigid_body_solution_at_the_default_rate(
         assert phi / phi_ref - 1.0 == pytest.approx(err, rel=2e-3)
     dz, dz_ref = mod.climb_step(240, substeps=2)
     assert dz == pytest.approx(dz_ref, rel=0.005)
+
+
+def test_rotor_thrust_is_the_root_from_any_start_and_continuous_at_zero_axial_flow() -> None:
+    """Newton (u_z >= 0) and the secant (u_z < 0, vortex-ring fit) give the root of
+    T = base − k_λ ω (u_z + v_i(T)) from cold and warm starts, checked against brentq on the
+    momentum relation; the two branches meet at u_z = 0."""
+    from scipy.optimize import brentq
+
+    af = load_airframe("matrice300")
+    k0, kl, a2 = _rotor_consts(af)
+    w = 1.1 * af.hover_rotor_speed_radps
+    base, klw = k0 * w * w, kl * w
+    for uxy in (0.0, 3.0, 12.0):
+        for uz in (0.0, 0.7, 4.0):
+
+            def h(t, uxy=uxy, uz=uz):
+                vi = 0.0
+                if t > 0:  # Glauert: v_i from 2ρA v sqrt(u_xy² + (u_z + v)²) = T
+                    vi = brentq(lambda v: a2 * v * math.hypot(uxy, uz + v) - t, 0.0, 100.0)
+                return t - (base - klw * (uz + vi))
+
+            t_ref = brentq(h, 1e-9, base)
+            for v0 in (0.0, 1.0, 30.0):
+                t, _ = rotor_thrust(base, klw, uxy, uz, a2, v0)
+                assert t == pytest.approx(t_ref, rel=1e-9), (uxy, uz, v0)
+    above, _ = rotor_thrust(base, klw, 2.0, 1e-9, a2, 0.0)
+    below, _ = rotor_thrust(base, klw, 2.0, -1e-9, a2, 0.0)
+    assert below == pytest.approx(above, rel=1e-7)
