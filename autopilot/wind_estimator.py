@@ -419,3 +419,71 @@ def air_velocity_from_specific_force(
     v_air = d / np.sqrt(drag_per_mass_per_m * np.maximum(d_norm, 1e-300))[:, None]
     speed = np.hypot(v_air[:, 0], v_air[:, 1])
     return v_air, up & (speed >= min_airspeed_mps)
+
+
+def thrust_over_period(
+    thrust_world_n: NDArray[np.float64], body_z_end: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The commanded thrust with its direction averaged over the autopilot period.
+
+    A cascade's ``thrust_world_n`` is T · body z at the *start* of the period it is held
+    for, while the acceleration the drag inversion subtracts, (v_end − v_start) / Δt, is
+    the period's mean. The body rolls on during the period (up to ~1 rad/s in the swarm's
+    weaves), so the start direction is off by ω Δt / 2 on average: with Δt = 1/48 s and
+    a drag of ~10 N against a ~60 N thrust that is a cross-track error in the inverted air
+    velocity of ~1 m/s per rad/s. The mid-period direction (z_start + z_end) / |·| is the
+    mean to second order in ω Δt.
+
+    Parameters
+    ----------
+    thrust_world_n
+        (n, 3) thrust applied over the period, N (T · body z at its start).
+    body_z_end
+        (n, 3) body z axis in the world frame at the end of the period (the third column
+        of the body → world rotation).
+
+    Returns
+    -------
+    NDArray
+        (n, 3) thrust, N: magnitude T, direction the mean of the two body z axes (the
+        input row where T = 0).
+    """
+    t = np.asarray(thrust_world_n, dtype=np.float64)
+    z1 = np.asarray(body_z_end, dtype=np.float64)
+    mag = np.linalg.norm(t, axis=1)
+    on = mag > 0
+    mid = t / np.where(on, mag, 1.0)[:, None] + z1
+    mid_norm = np.linalg.norm(mid, axis=1)
+    ok = on & (mid_norm > 0)
+    return np.where(ok[:, None], mid * (mag / np.where(ok, mid_norm, 1.0))[:, None], t)
+
+
+def steady_flight(
+    accel_mps2: NDArray[np.float64],
+    omega_body_radps: NDArray[np.float64],
+    max_accel_mps2: float,
+    max_tilt_rate_radps: float,
+) -> NDArray[np.bool_]:
+    """(n,) True where the drag balance can be read: the horizontal acceleration and the
+    roll/pitch rate are both small.
+
+    The acceleration bound keeps the motor lag out (in a turn the commanded thrust leads
+    the rotors'). The tilt-rate bound is the one that matters in the swarm's weaves: the
+    acceleration passes through zero where the turn reverses, exactly when the body rolls
+    fastest and the thrust direction and magnitude lag the command most (docs/sitl.md,
+    "The calm-air wind error").
+
+    Parameters
+    ----------
+    accel_mps2
+        (n, 2) or (n, 3) acceleration, m/s² (its horizontal part is used).
+    omega_body_radps
+        (n, 3) body rates (roll, pitch, yaw), rad/s.
+    max_accel_mps2, max_tilt_rate_radps
+        The bounds (strict), m/s² and rad/s.
+    """
+    a = np.asarray(accel_mps2, dtype=np.float64)
+    w = np.asarray(omega_body_radps, dtype=np.float64)
+    return (np.hypot(a[:, 0], a[:, 1]) < max_accel_mps2) & (
+        np.hypot(w[:, 0], w[:, 1]) < max_tilt_rate_radps
+    )

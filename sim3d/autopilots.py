@@ -8,7 +8,10 @@ u, the air velocity inverted from the horizontal balance per unit mass with the 
 drag per mass (:func:`~autopilot.wind_estimator.air_velocity_from_specific_force`: the
 thrust and mass scale cancel); it estimates the wind and an air-speed scale θ that absorbs
 the drag-per-mass error. It updates once per new GNSS fix (the only new
-information about v_ground; at the autopilot rate for a ``perfect`` receiver). The
+information about v_ground; at the autopilot rate for a ``perfect`` receiver) in steady
+flight only (small horizontal acceleration *and* roll/pitch rate,
+:func:`~autopilot.wind_estimator.steady_flight`), with the thrust direction averaged over
+the autopilot period (:func:`~autopilot.wind_estimator.thrust_over_period`). The
 cascade turns the ground track to fly into a yaw setpoint with the crab angle and feeds
 drag forward on the air velocity; with ``autopilot.crab_compensation = false`` it takes
 the wind as zero (its ground-velocity integrator then absorbs the wind alone).
@@ -27,6 +30,8 @@ from autopilot.wind_estimator import (
     ScaledWindEstimator,
     WindNoise,
     air_velocity_from_specific_force,
+    steady_flight,
+    thrust_over_period,
 )
 from chaoswarm.core.airframes import G_MPS2, Airframe
 from chaoswarm.core.fleet import Fleet
@@ -37,6 +42,7 @@ from .vehicle_adapter import vehicle_params
 
 __all__ = [
     "WIND_MAX_ACCEL_MPS2",
+    "WIND_MAX_TILT_RATE_RADPS",
     "WIND_MIN_AIRSPEED_MPS",
     "WIND_NOISE",
     "WIND_WEIGHT_TAU_S",
@@ -51,6 +57,11 @@ WIND_MIN_AIRSPEED_MPS = 1.0  #: below this airspeed the drag is too small to inv
 #: the drag balance is read only in near-steady flight: above this horizontal acceleration
 #: the commanded thrust leads the rotors' (motor lag) and θ would learn the lag, m/s²
 WIND_MAX_ACCEL_MPS2 = 1.0
+#: ... and only while the body's roll/pitch rate is below this: where a weave reverses the
+#: acceleration is zero but the body rolls fastest, the thrust direction and magnitude
+#: lag, and the inverted air velocity was off by ~1 m/s across track (docs/sitl.md,
+#: "The calm-air wind error"), rad/s
+WIND_MAX_TILT_RATE_RADPS = 0.45
 #: time constant of the averaged vertical thrust that carries the weight (the thrust and
 #: mass scale of the drag inversion), s: long against the altitude loop's corrections
 WIND_WEIGHT_TAU_S = 5.0
@@ -132,29 +143,32 @@ class Autopilots:
         s = g.idx
         return EstimatedState(nav.pos[s], nav.vel[s], truth.rot[s], truth.omega_b[s])
 
-    def estimate_wind(
-        self, vel: NDArray[np.float64], nav: Navigation, alive: NDArray[np.bool_]
-    ) -> None:
+    def estimate_wind(self, truth: TrueState, nav: Navigation, alive: NDArray[np.bool_]) -> None:
         """Update the wind estimate of the drones with a new fix (z = v_ground,nav − v_air).
 
-        ``vel``: (n, 3) true velocity now, m/s (the IMU's acceleration over the autopilot
-        period); ``alive``: (n,) drones that still fly.
+        ``truth``: the state now (its velocity gives the IMU's acceleration over the
+        autopilot period; its attitude and body rates are the autopilot's, as the
+        cascade's); ``alive``: (n,) drones that still fly.
         """
+        vel = truth.vel
         if nav.any_fresh:
             accel = (vel - self._prev_vel) / self._dt_ap
             n = vel.shape[0]
             v_air = np.zeros((n, 2))
             ok = np.zeros(n, dtype=bool)
+            thrust = thrust_over_period(self.thrust_world, truth.rot[:, :, 2])
             for g in self.groups:
                 v_air[g.idx], ok[g.idx] = air_velocity_from_specific_force(
-                    self.thrust_world[g.idx],
+                    thrust[g.idx],
                     accel[g.idx],
                     g.drag_per_mass,
                     G_MPS2,
                     min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
                     weight_thrust_n=self.weight_thrust[g.idx],
                 )
-            steady = np.hypot(accel[:, 0], accel[:, 1]) < WIND_MAX_ACCEL_MPS2
+            steady = steady_flight(
+                accel, truth.omega_b, WIND_MAX_ACCEL_MPS2, WIND_MAX_TILT_RATE_RADPS
+            )
             valid = ok & nav.fresh & alive & steady
             self.estimator.update(nav.vel[:, :2], v_air, valid)
             nav.fresh[:] = False

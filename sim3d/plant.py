@@ -485,7 +485,7 @@ class PhysicsPlant:
         pos, vel = truth.pos, truth.vel
         self._link.uplink_receive(k, self._nbr.views)
         nav.solve(k)  # the last fix propagated by the IMU (lag-free), baro z
-        self._ap.estimate_wind(vel, nav, self._swarm.alive)
+        self._ap.estimate_wind(truth, nav, self._swarm.alive)
         track, speed, alt = self._landing.setpoints(k * self._dt, nav, truth, self._link)
         if self._fence.near:
             self._fence.note_outside(pos[:, :2], self._swarm.alive)

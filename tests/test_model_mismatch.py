@@ -14,6 +14,8 @@ from autopilot.wind_estimator import (
     WindEstimator,
     WindNoise,
     air_velocity_from_specific_force,
+    steady_flight,
+    thrust_over_period,
 )
 from chaoswarm.app.cli import main
 from chaoswarm.core.airframes import load_airframe
@@ -181,11 +183,87 @@ def test_specific_force_inversion_is_free_of_thrust_scale() -> None:
         assert ok.all()
 
 
+def test_thrust_over_period_takes_the_mid_period_direction() -> None:
+    """A 10 N thrust along z at the start, the body rolled by 2α about x at the end: the
+    period's mean direction is z rolled by α, (0, −sin α, cos α); no thrust stays no thrust."""
+    a = 0.1
+    t0 = np.array([[0.0, 0.0, 10.0], [0.0, 0.0, 0.0]])
+    z1 = np.array([[0.0, -math.sin(2 * a), math.cos(2 * a)], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(
+        thrust_over_period(t0, z1), [[0.0, -10 * math.sin(a), 10 * math.cos(a)], [0, 0, 0]],
+        atol=1e-12,
+    )  # fmt: skip
+    np.testing.assert_allclose(thrust_over_period(t0[:1], t0[:1] / 10.0), t0[:1])  # no roll
+
+
+def test_steady_flight_needs_small_acceleration_and_small_tilt_rate() -> None:
+    accel = np.array([[0.5, 0.0, 3.0], [0.0, 1.2, 0.0], [0.3, 0.3, 0.0], [0.0, 0.0, 0.0]])
+    omega = np.array([[0.0, 0.2, 2.0], [0.0, 0.0, 0.0], [0.3, 0.4, 0.0], [0.3, -0.39, 0.0]])
+    # z acceleration and yaw rate do not count; |(0.3, 0.4)| = 0.5 and |(0.3, 0.39)| < 0.5
+    np.testing.assert_array_equal(steady_flight(accel, omega, 1.0, 0.5), [1, 0, 0, 1])
+
+
+def _calm_weave_scenario():
+    return scenario_from_dict(
+        {
+            "name": "calm_weave", "seed": 3,
+            "territory": {"outer": SQUARE, "cell_size_m": 10.0},
+            "mission": {"duration_s": 20.0, "plant": "physics", "mode": "adaptive",
+                        "start_m": [265.0, 60.0]},
+            "fleet": [{"model": "matrice300", "count": 3, "cruise_speed_mps": 12.0,
+                       "scan_width_m": 40.0, "battery_wh": 593.0}],
+            "physics": {"model_mismatch": 0.1},
+            "wind": {"model": "none"},
+            "gnss": {"preset": "perfect"},
+        }
+    )  # fmt: skip
+
+
+@pytest.mark.physics
+def test_calm_air_weaves_leave_no_phantom_wind_and_filterpy_agrees() -> None:
+    """Still air, m = 0.1, perfect GNSS (a fix every autopilot step), 3 drones weaving ±20°
+    (2.5 s) then flying straight (2 s), north for 10 s and east for 10 s, as the chaotic
+    swarm flies: the RMS wind error over the second half stays below 0.5 m/s (0.26 measured;
+    1.54 before the tilt-rate gate and the mid-period thrust direction, when the drag balance
+    was read where a weave reverses and θ ran off to 0.85-0.91 for a phantom wind along the
+    legs; docs/sitl.md "The calm-air wind error"). The gate lets a share of the fixes through,
+    and filterpy fed the same (z, u, valid) gives the same numbers."""
+    plant = sim3d_plant.PhysicsPlant.from_spec(prepare(_calm_weave_scenario()).plant_spec())
+    est = plant._ap.estimator
+    fed: list[tuple[np.ndarray, ...]] = []
+    update = est.update
+
+    def spy(z: np.ndarray, u: np.ndarray, valid: np.ndarray) -> None:
+        fed.append((z.copy(), u.copy(), np.array(valid, copy=True)))
+        update(z, u, valid)
+
+    est.update = spy
+    try:
+        for k in range(200):
+            t = 0.1 * k
+            phase = t % 4.5
+            weave = 0.35 * math.sin(2 * math.pi * phase / 2.5) if phase < 2.5 else 0.0
+            track = math.pi / 2 + weave - (math.pi / 2 if t >= 10.0 else 0.0)
+            plant.step(Commands(np.full(3, track), np.full(3, 12.0), np.full(3, 30.0)), 0.1)
+        m = plant.extra_metrics()
+    finally:
+        plant.close()
+    assert m["crashes"] == 0
+    assert m["wind_estimate_error_mps"] < 0.5, m["wind_estimate_error_mps"]
+    valid = np.array([f[2] for f in fed])
+    assert 0.05 < valid.mean() < 0.8, valid.mean()  # the gate acts, and does not starve θ
+    ref = ScaledWindEstimator(3, est.dt_s, est.noise, backend=Backend.FILTERPY)
+    for z, u, ok in fed:
+        ref.update(z, u, ok)
+    np.testing.assert_allclose(ref.state, est.state, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ref.covariance, est.covariance, rtol=1e-8, atol=1e-12)
+
+
 @pytest.mark.physics
 def test_wind_error_stays_bounded_at_mismatch_0_2_in_a_steady_wind() -> None:
     """Scripted legs (north, then 45° east of north, 5 s each) in 8 m/s from the east, 20 s,
     consumer GNSS, 3 drones at m = 0.2 (seed 3): RMS wind error over the second half below
-    0.4 m/s (measured 0.21; 0.14 at m = 0; the plain filter on the nominal drag inversion,
+    0.4 m/s (measured 0.15; 0.06 at m = 0; the plain filter on the nominal drag inversion,
     the estimator before the scale state, gave 1.78 here)."""
     plant = sim3d_plant.PhysicsPlant.from_spec(prepare(_scenario(0.2, count=3)).plant_spec())
     try:
