@@ -6,7 +6,7 @@ Not a speed benchmark. Flies one mission and logs, at every estimator update, ex
 the nominal-drag air velocity u, the valid mask), its state [w_e, w_n, θ] after the update,
 and the truth it does not see: the velocity, the wind at the drone, the body rates, and each
 drone's true scale √(β₀/β) of the drawn airframe. Prints the wind error over the second half,
-θ at the end, the fraction of valid updates, and the error of θ_fit · u against the true air
+θ at the end, the fraction of valid updates and the time of each drone's first, and the error of θ_fit · u against the true air
 velocity (θ_fit the least-squares scale per drone over the valid updates) at the updates
 the acceleration bound passes, split by tilt rate. ``--save`` writes the
 log as .npz for offline re-filtering. It wraps ``Autopilots.estimate_wind`` and reads the
@@ -99,6 +99,7 @@ def summary(arr: dict[str, np.ndarray], theta_true: np.ndarray, t_end_s: float) 
         "theta_true": theta_true.round(4).tolist(),
         "theta_end": x[-1, :, 2].round(4).tolist(),
         "valid_fraction": float(valid[alive].mean()),
+        "first_valid_s": [float(t[np.argmax(c)]) if c.any() else None for c in valid.T],
         "cross_track_error_of_theta_fit_u_by_tilt_rate_radps": cross,
     }
 
