@@ -370,7 +370,6 @@ def air_velocity_from_specific_force(
     drag_per_mass_per_m: float,
     gravity_mps2: float,
     min_airspeed_mps: float = 0.0,
-    weight_thrust_n: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Air velocity from the horizontal balance per unit mass, free of thrust and mass scale.
 
@@ -378,9 +377,9 @@ def air_velocity_from_specific_force(
     level flight gives s / m = (a_z + g) / T_z, so the drag per mass is
     d := T_xy (a_z + g) / T_z − a_xy = β |v_air| v_air ⇒ v_air = d / √(β |d|), with β the
     *nominal* c / m (its error is the air-speed scale of :class:`ScaledWindEstimator`).
-    Vertical drag is neglected (level flight). With ``weight_thrust_n`` (the commanded
-    vertical thrust averaged over level flight: what carries the weight) the ratio is
-    g / weight_thrust_n instead, without the noise of a differentiated a_z.
+    Vertical drag is neglected (level flight). The scale is read at every fix: it moves
+    with the airspeed (the rotors' thrust depends on their inflow), so an average of the
+    vertical thrust over seconds lags it (docs/sitl.md).
 
     Parameters
     ----------
@@ -394,8 +393,6 @@ def air_velocity_from_specific_force(
         g, m/s².
     min_airspeed_mps
         Air speeds below this are flagged invalid (drag too small to resolve).
-    weight_thrust_n
-        (n,) optional averaged vertical thrust of level flight, N (see above).
 
     Returns
     -------
@@ -408,10 +405,7 @@ def air_velocity_from_specific_force(
         raise ValueError("air_velocity_from_specific_force needs a drag per mass > 0")
     t = np.asarray(thrust_world_n, dtype=np.float64)
     a = np.asarray(accel_mps2, dtype=np.float64)
-    if weight_thrust_n is None:
-        tz, num = t[:, 2], a[:, 2] + gravity_mps2
-    else:
-        tz, num = np.asarray(weight_thrust_n, dtype=np.float64), np.full(t.shape[0], gravity_mps2)
+    tz, num = t[:, 2], a[:, 2] + gravity_mps2
     up = tz > 0
     scale = np.where(up, num / np.where(up, tz, 1.0), 0.0)
     d = t[:, :2] * scale[:, None] - a[:, :2]

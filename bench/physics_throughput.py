@@ -47,14 +47,19 @@ import numpy as np
 import pybullet as p
 
 from autopilot.cascade import Cascade, CascadeCommand, EstimatedState
-from autopilot.wind_estimator import ScaledWindEstimator, air_velocity_from_specific_force
+from autopilot.wind_estimator import (
+    ScaledWindEstimator,
+    air_velocity_from_specific_force,
+    steady_flight,
+    thrust_over_period,
+)
 from chaoswarm.core.airframes import G_MPS2, load_airframe
 from chaoswarm.core.rng import Stream, rng_for
 from sim3d.autopilots import (
     WIND_MAX_ACCEL_MPS2,
+    WIND_MAX_TILT_RATE_RADPS,
     WIND_MIN_AIRSPEED_MPS,
     WIND_NOISE,
-    WIND_WEIGHT_TAU_S,
 )
 from sim3d.flight_test import designed_gains
 from sim3d.gnss import GnssReceiver
@@ -129,7 +134,6 @@ def full_stack(
     fix_period_s = 1.0 / (gnss.params.rate_hz or AUTOPILOT_HZ)
     estimator = ScaledWindEstimator(n, fix_period_s, WIND_NOISE)
     drag_per_mass = af.drag_coeff_xy_n_per_mps2 / af.mass_kg
-    weight_alpha = 1.0 - math.exp(-dt_ap / WIND_WEIGHT_TAU_S)
     n_steps = round(seconds * AUTOPILOT_HZ) * ap_every
     n_ticks = n_steps // ap_every
     stamps: list[tuple[float, ...]] = []  # perf_counter at each boundary, per tick
@@ -145,7 +149,6 @@ def full_stack(
         pos, vel, _q, om = swarm.state()
         cstate = cascade.initial_state(EstimatedState(pos, vel, swarm.rotation(), om))
         thrust_world = np.tile([0.0, 0.0, vehicle.weight_n], (n, 1))
-        weight_thrust = thrust_world[:, 2].copy()
         prev_vel = vel.copy()
         err_pos, err_vel = np.zeros((n, 3)), np.zeros((n, 3))
         fix_hz = gnss.params.rate_hz or AUTOPILOT_HZ
@@ -183,14 +186,13 @@ def full_stack(
             if fresh or nav == "raw":  # z = v_ground - v_air on each new fix (raw: every tick)
                 accel = (vel - prev_vel) / dt_ap
                 v_air, ok = air_velocity_from_specific_force(
-                    thrust_world,
+                    thrust_over_period(thrust_world, rot[:, :, 2]),
                     accel,
                     drag_per_mass,
                     G_MPS2,
                     min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
-                    weight_thrust_n=weight_thrust,
                 )
-                ok &= np.hypot(accel[:, 0], accel[:, 1]) < WIND_MAX_ACCEL_MPS2  # steady only
+                ok &= steady_flight(accel, om, WIND_MAX_ACCEL_MPS2, WIND_MAX_TILT_RATE_RADPS)
                 estimator.update(nav_vel[:, :2], v_air, ok if nav == "raw" else ok & new)
             prev_vel = vel
             t3 = pc()
@@ -202,7 +204,6 @@ def full_stack(
                 dt_ap,
             )
             thrust_world = out.thrust_world_n
-            weight_thrust += weight_alpha * (thrust_world[:, 2] - weight_thrust)
             t4 = pc()
             wind_now = wind.velocity(t, pos)
             t5 = pc()

@@ -45,7 +45,6 @@ __all__ = [
     "WIND_MAX_TILT_RATE_RADPS",
     "WIND_MIN_AIRSPEED_MPS",
     "WIND_NOISE",
-    "WIND_WEIGHT_TAU_S",
     "Autopilots",
 ]
 
@@ -62,9 +61,6 @@ WIND_MAX_ACCEL_MPS2 = 1.0
 #: lag, and the inverted air velocity was off by ~1 m/s across track (docs/sitl.md,
 #: "The calm-air wind error"), rad/s
 WIND_MAX_TILT_RATE_RADPS = 0.45
-#: time constant of the averaged vertical thrust that carries the weight (the thrust and
-#: mass scale of the drag inversion), s: long against the altitude loop's corrections
-WIND_WEIGHT_TAU_S = 5.0
 
 
 @dataclass(slots=True)
@@ -123,9 +119,6 @@ class Autopilots:
             self.groups.append(_Group(model, idx, af.n_rotors, cascade, None, beta))
         self.thrust_world = np.zeros((n, 3))  #: (n, 3) commanded thrust (world frame), N
         self.thrust_world[:, 2] = [af.mass_kg * G_MPS2 for af in airframes]
-        #: (n,) commanded vertical thrust low-passed over WIND_WEIGHT_TAU_S, N
-        self.weight_thrust = self.thrust_world[:, 2].copy()
-        self._weight_alpha = 1.0 - float(np.exp(-self._dt_ap / WIND_WEIGHT_TAU_S))
         self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
         self.estimator = ScaledWindEstimator(n, fix_period_s, WIND_NOISE)
         self._prev_vel = np.zeros((n, 3))
@@ -164,7 +157,6 @@ class Autopilots:
                     g.drag_per_mass,
                     G_MPS2,
                     min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
-                    weight_thrust_n=self.weight_thrust[g.idx],
                 )
             steady = steady_flight(
                 accel, truth.omega_b, WIND_MAX_ACCEL_MPS2, WIND_MAX_TILT_RATE_RADPS
@@ -194,4 +186,3 @@ class Autopilots:
             else:
                 self.rotor_cmd[s, : g.n_rotors] = out.rotor_speed_radps
             self.thrust_world[s] = out.thrust_world_n
-        self.weight_thrust += self._weight_alpha * (self.thrust_world[:, 2] - self.weight_thrust)

@@ -523,7 +523,8 @@ def test_geofence_never_lets_the_approach_exceed_the_braking_speed(
 
 def test_geofence_stops_a_drone_flown_at_the_wall() -> None:
     """Commanded east at 12 m/s from 90 m off the east wall for 12 s: without the fence it
-    leaves Ω by tens of metres; with it, it stops inside (tolerance 1 m) and slides."""
+    leaves Ω by more than 10 m (14 m measured, 19 m before the inflow thrust slowed the
+    upwind leg by 0.3 m/s); with it, it stops inside (tolerance 1 m) and slides."""
     for gnss in ("perfect", "consumer"):
         s = _scenario(count=2, obstacles=False, gnss=gnss, wind=8.0, start_m=[440.0, 200.0])
         out = {}
@@ -537,7 +538,7 @@ def test_geofence_stops_a_drone_flown_at_the_wall() -> None:
             finally:
                 plant.close()
         (off, _), (on, pos) = out[False], out[True]
-        assert off["max_outside_m"] > 15.0 and off["geofence_steps"] == 0
+        assert off["max_outside_m"] > 10.0 and off["geofence_steps"] == 0
         assert on["max_outside_m"] <= 1.0 and on["geofence_steps"] > 0 and on["crashes"] == 0
         margin = 2.0 + (3.0 * 2.5 / math.sqrt(2 * math.log(2)) if gnss == "consumer" else 0.0)
         assert on["geofence_margin_m"] == pytest.approx(margin)
