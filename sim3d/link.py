@@ -119,11 +119,15 @@ class DelayLine(Generic[T]):
     def push(self, k: int, item: T) -> bool:
         """Send ``item`` at step ``k``; returns False if it was lost (random loss or blackout)."""
         self.n_pushed += 1
-        u_loss, u_jitter = self._rng.random(2)
-        if u_loss < self.link.loss or self.in_blackout(k):
+        # Two scalar draws: the values of random(2), in its order (the Generator fills an
+        # array from the same stream), without building and unpacking a 2-array (~1 µs).
+        u_loss = self._rng.random()
+        u_jitter = self._rng.random()
+        link = self.link
+        if u_loss < link.loss or (self._blackouts and self.in_blackout(k)):
             self.n_lost += 1
             return False
-        due = k + _steps(self.link.latency_s + u_jitter * self.link.jitter_s, self.step_s)
+        due = k + _steps(link.latency_s + u_jitter * link.jitter_s, self.step_s)
         due = max(due, self._last_due)  # FIFO: never before an earlier item
         self._last_due = due
         heapq.heappush(self._heap, (due, next(self._seq), item))
