@@ -331,6 +331,18 @@ class GnssReceiver:
             return
         h.push(float(t_s), pos, vel)
 
+    def push_state(
+        self, t_s: float, pos_m: NDArray[np.float64], vel_mps: NDArray[np.float64]
+    ) -> None:
+        """:meth:`push_truth` of arrays handed over: (n, 3) float64 the caller never writes
+        again (the plant's per-step true state, a fresh copy of each read), kept without a
+        copy or a shape check. A time not after the newest takes :meth:`push_truth`."""
+        h = self._hist
+        if h.t and t_s <= h.t[-1]:
+            self.push_truth(t_s, pos_m, vel_mps)
+            return
+        h.push(float(t_s), pos_m, vel_mps)
+
     def _due_epoch(self, t_s: float) -> tuple[int, float] | None:
         """(j, t_j) of a fix epoch not yet produced at call time ``t_s``, else None."""
         if self.params.rate_hz is None:

@@ -109,7 +109,7 @@ class TrueState:
     def __init__(self, swarm: MultirotorSwarm, dt_s: float, sinks: tuple[Any, ...]) -> None:
         self._swarm = swarm
         self._dt = dt_s
-        self._sinks = sinks  # receivers of push_truth(t, pos, vel) / push(t, pos, vel)
+        self._sinks = sinks  # receivers of push_state(t, pos, vel) / push(t, pos, vel)
         self.k = -1
         self.pos = self.vel = self.omega_b = np.zeros((0, 3))
         self.rot = np.zeros((0, 3, 3))
@@ -170,7 +170,8 @@ class Navigation:
         #: the fix period, s (the autopilot period for 'perfect')
         self.period_s = 1.0 / autopilot_hz if rate is None else 1.0 / rate
         self._history = TruthHistory(params.lag_s + self.period_s + 0.5)
-        self.truth = TrueState(swarm, self._dt, (self.receiver.push_truth, self._history.push))
+        # push_state: the state's arrays are fresh copies of each read, never written again
+        self.truth = TrueState(swarm, self._dt, (self.receiver.push_state, self._history.push))
         self._err_pos = np.zeros((n, 3))
         self._err_vel = np.zeros((n, 3))
         self.fresh = np.zeros(n, dtype=bool)  #: a fix since the last wind-estimate update
