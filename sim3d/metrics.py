@@ -31,7 +31,9 @@ __all__ = [
     "TRACK_MIN_SPEED_MPS",
     "TRACK_TRANSIENT_S",
     "TickLog",
+    "TickLogBook",
     "TickSample",
+    "TrackErrors",
     "flight_metrics",
     "min_pair_distance",
     "series",
@@ -182,7 +184,35 @@ def _rms(a: NDArray[np.float64]) -> float:
     return math.sqrt(float(np.mean(a * a))) if a.size else 0.0
 
 
-def flight_metrics(log: TickLog, t_end_s: float) -> dict[str, float]:
+#: :func:`track_errors`' (error, counted, steady) of a log, for callers that need it twice
+TrackErrors = tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]
+
+
+class TickLogBook:
+    """The per-tick samples of a mission, stacked into a :class:`TickLog` (with its
+    :func:`track_errors`) once per number of samples: the mission's figures and series
+    both need them at the end."""
+
+    def __init__(self) -> None:
+        self.samples: list[TickSample] = []
+        self._stacked: tuple[int, TickLog, TrackErrors] | None = None
+
+    def append(self, sample: TickSample) -> None:
+        """Add the sample of one tick boundary."""
+        self.samples.append(sample)
+
+    def stacked(self) -> tuple[TickLog, TrackErrors]:
+        """The samples so far as a log (at least one), and its track errors."""
+        n = len(self.samples)
+        if self._stacked is None or self._stacked[0] != n:
+            log = TickLog.of(self.samples)
+            self._stacked = (n, log, track_errors(log))
+        return self._stacked[1], self._stacked[2]
+
+
+def flight_metrics(
+    log: TickLog, t_end_s: float, errors: TrackErrors | None = None
+) -> dict[str, float]:
     """Figures of the log: wind estimate error, track errors, reports against the truth.
 
     ``wind_estimate_error_mps``: RMS |ŵ − w| at the flying drones over the second half of
@@ -191,9 +221,9 @@ def flight_metrics(log: TickLog, t_end_s: float) -> dict[str, float]:
     flying ticks) and ``report_error_m_mean`` / ``_p95`` at the reporting ticks;
     ``min_separation_m``, the closest approach of two flying drones over the mission, with
     ``min_separation_samples`` (ticks with at least two flying). A figure with no sample is
-    0 (its count says so).
+    0 (its count says so). ``errors``: ``track_errors(log)`` if the caller has it already.
     """
-    err, sel, steady = track_errors(log)
+    err, sel, steady = track_errors(log) if errors is None else errors
     # Wind estimate against the wind the physics applied at each flying drone.
     half = (log.t >= 0.5 * t_end_s - 1e-9)[:, None] & log.alive
     d = log.wind_est - log.wind_true
@@ -218,10 +248,11 @@ def flight_metrics(log: TickLog, t_end_s: float) -> dict[str, float]:
     }
 
 
-def series(log: TickLog) -> dict[str, NDArray[np.float64]]:
+def series(log: TickLog, errors: TrackErrors | None = None) -> dict[str, NDArray[np.float64]]:
     """Per-tick series for plots: means over the flying drones (0 when none flies) of the
-    altitude and the winds, and the RMS track error of the counted samples."""
-    err, sel, _ = track_errors(log)
+    altitude and the winds, and the RMS track error of the counted samples (``errors``:
+    ``track_errors(log)`` if the caller has it already)."""
+    err, sel, _ = track_errors(log) if errors is None else errors
     alive = log.alive
     n_alive = alive.sum(axis=1)
     live = n_alive > 0

@@ -137,7 +137,6 @@ closest true approach of two flying drones at the tick boundaries, with
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
@@ -169,6 +168,7 @@ from .metrics import (
     TRACK_MIN_SPEED_MPS,
     TRACK_TRANSIENT_S,
     TickLog,
+    TickLogBook,
     TickSample,
     flight_metrics,
     min_pair_distance,
@@ -337,7 +337,7 @@ class PhysicsPlant:
         if self._nbr.enabled:  # the pre-flight reports, on the ground link before take-off
             self._nbr.views = [link.snapshot(self._obs.active)] * self._n
         self._wall_s = 0.0
-        self._samples: list[TickSample] = []
+        self._book = TickLogBook()
         self._log_tick()
 
     # -- construction --------------------------------------------------------------------
@@ -508,8 +508,11 @@ class PhysicsPlant:
 
     def _observe(self, arrived: NDArray[np.bool_]) -> Observation:
         active = self._swarm.status == _FLYING
-        obs = self._link.observation(self._k * self._dt, arrived, active, self._swarm.energy_wh)
-        return dataclasses.replace(obs, wind_est_mps=self._ap.estimator.estimate_mps.copy())
+        # The wind estimate rides in the constructor (dataclasses.replace costs ~10 µs a tick).
+        wind = self._ap.estimator.estimate_mps.copy()
+        return self._link.observation(
+            self._k * self._dt, arrived, active, self._swarm.energy_wh, wind
+        )
 
     def _log_tick(self) -> None:
         """Record the per-tick sample of the metrics and series (at the tick boundary)."""
@@ -520,7 +523,7 @@ class PhysicsPlant:
             self._fence.note_outside(truth.pos[:, :2], flying)
         obs, ap = self._obs, self._ap
         d = obs.pos_m - truth.pos[:, :2]
-        self._samples.append(
+        self._book.append(
             TickSample(
                 t=self._k * self._dt,
                 alive=flying,
@@ -558,13 +561,13 @@ class PhysicsPlant:
 
     def tick_log(self) -> TickLog:
         """The per-tick log so far (one sample per tick boundary, t = 0 included)."""
-        return TickLog.of(self._samples)
+        return self._book.stacked()[0]
 
     def extra_metrics(self) -> dict[str, float]:
         """Plant figures (all finite; a figure with no sample is 0 and its count says so)."""
         t_end = self._k * self._dt
-        log = self.tick_log()
-        flight = flight_metrics(log, t_end)
+        log, errors = self._book.stacked()
+        flight = flight_metrics(log, t_end, errors)
         links = self._link.counts()
         window_s = float(self._spec.redirect_window_s)
         miss, windows, max_gap = window_stats(log, self._link.deliveries, self._dt, window_s)
@@ -597,7 +600,7 @@ class PhysicsPlant:
 
     def series(self) -> dict[str, NDArray[np.float64]]:
         """Per-tick series for plots, aligned with the mission's ``time_s``."""
-        return log_series(self.tick_log())
+        return log_series(*self._book.stacked())
 
     def close(self) -> None:
         """Disconnect the PyBullet client (idempotent)."""

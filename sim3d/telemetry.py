@@ -217,10 +217,12 @@ class Telemetry:
         arrived: NDArray[np.bool_],
         active: NDArray[np.bool_],
         energy_wh: NDArray[np.float64],
+        wind_est_mps: NDArray[np.float64] | None = None,
     ) -> Observation:
         """What the ground station sees at ``t_s``: the newest reports (``arrived``: (n,)
-        a usable one came this tick; ``active``: (n,) flying). Heading from the reported
-        velocity, held below :data:`HEADING_MIN_SPEED_MPS`."""
+        a usable one came this tick; ``active``: (n,) flying; ``wind_est_mps``: (n, 2) the
+        drones' wind estimates, m/s, or None). Heading from the reported velocity, held
+        below :data:`HEADING_MIN_SPEED_MPS`."""
         speed = np.hypot(self.rep_vel[:, 0], self.rep_vel[:, 1])
         moving = arrived & (speed >= HEADING_MIN_SPEED_MPS)
         self.rep_heading[moving] = np.arctan2(self.rep_vel[moving, 1], self.rep_vel[moving, 0])
@@ -232,6 +234,7 @@ class Telemetry:
             active=active,
             reporting=arrived & active,
             energy_wh=energy_wh,
+            wind_est_mps=wind_est_mps,
         )
 
     def counts(self) -> dict[str, Any]:
