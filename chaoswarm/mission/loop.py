@@ -16,6 +16,7 @@ The plant runs its own inner rates inside ``step`` (the physics plant: physics a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -53,6 +54,7 @@ class Planner(Protocol):
     def drain_events(self) -> list[Event]: ...
 
 
+@functools.cache  # the entry-point scan reads every installed distribution's metadata (~7 ms)
 def load_plant_factory(kind: PlantKind) -> PlantFactory:
     """The plant constructor for ``kind``; physics comes by entry point, so pybullet stays unloaded here."""
     if kind is PlantKind.GRID:
