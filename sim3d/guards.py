@@ -36,6 +36,7 @@ from chaoswarm.core.airframes import Airframe
 from chaoswarm.core.geometry import Obstacles
 
 from ._fence_kernel import distance_kernel, fence_kernel
+from ._guard_kernel import obstacle_kernel
 
 __all__ = [
     "GEOFENCE_MARGIN_M",
@@ -612,8 +613,6 @@ class ObstacleGuard(_Guard):
         half_span = np.asarray(bodies.half_span_m, dtype=np.float64)
         #: (n, m) the disc as the airframe's centre sees it
         self.guard_r = self.radius_m[None, :] + half_span[:, None] + GUARD_MARGIN_M
-        # the same operands as Python floats, for the scalar scan of a few (drone, disc) pairs
-        self._rows = (self.cx.tolist(), self.cy.tolist(), self.guard_r.tolist())
 
     def arm(self, pos_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm for this tick only if some drone could reach a disc's guard zone.
@@ -641,6 +640,8 @@ class ObstacleGuard(_Guard):
         ``pos_m``, ``vel_m``: (n, 3) true positions and velocities (the range sensor sees
         the closing speed too: brake first when already too fast).
         """
+        if self.hits.size * self.radius_m.size <= _SCALAR_PAIRS_MAX:
+            return self._apply_compiled(pos_m, vel_m, track, speed)
         drone, rx, ry, dist, gap = self._pairs(pos_m, vel_m, speed)
         if not drone:
             return track, speed
@@ -658,49 +659,48 @@ class ObstacleGuard(_Guard):
             return self.dense(pos_m, vel_m, v, track, speed)
         return self._counted_pairs(capped, track, speed)
 
+    def _apply_compiled(
+        self, pos: FloatArray, vel_now: FloatArray, track: FloatArray, speed: FloatArray
+    ) -> TrackSpeed:
+        """:meth:`apply` for a few (drone, disc) pairs: the sparse scan in one compiled loop
+        (:func:`sim3d._guard_kernel.obstacle_kernel`; the bound of :meth:`_pairs` on the
+        faster of |speed| and √(v_x² + v_y²), the cap of :func:`_cap_pairs`, bit for bit)."""
+        v = _heading_velocity(track, speed)  # (n, 2)
+        out = np.empty_like(v)
+        capped = np.empty(v.shape[0], dtype=np.bool_)
+        status = obstacle_kernel(
+            pos, vel_now, np.asarray(speed, dtype=np.float64), v, self.cx, self.cy,
+            self.guard_r, self.brake_mps2, GUARD_REACTION_S, _SKIP_REL, _SKIP_ABS_M, out,
+            capped,
+        )  # fmt: skip
+        if status == 0:
+            return track, speed
+        if status == 2:  # two discs capping one drone, or a NaN: the full computation
+            return self.dense(pos, vel_now, v, track, speed)
+        rows = out.tolist()
+        hit = {i: (rows[i][0], rows[i][1]) for i in np.flatnonzero(capped).tolist()}
+        return self._counted_pairs(hit, track, speed)
+
     def _pairs(
         self, pos: FloatArray, vel_now: FloatArray, speed: FloatArray
     ) -> tuple[list[int], list[float], list[float], list[float], list[float]]:
-        """The (drone, disc) pairs the guard must evaluate, as lists.
+        """The (drone, disc) pairs the guard must evaluate, as lists (many pairs: a few
+        take :meth:`_apply_compiled`).
 
         A pair is skipped when its gap exceeds the stopping distance from the faster of
         the commanded and the current speed (:func:`_stop_bound_m`: its cap is provably
         an exact 0). ``abs``: a negative commanded speed flies backwards at |speed|;
-        ``fmax``/``max``: a NaN current velocity leaves the bound to the command, as it
+        ``fmax``: a NaN current velocity leaves the bound to the command, as it
         leaves the cap (the brake-first test is False for NaN). Returns (p,) drone index
         (non-decreasing); disc centre → drone, m; its length, m; the length minus the
         guard radius, m (the full computation's values).
         """
-        if self.hits.size * self.radius_m.size > _SCALAR_PAIRS_MAX:
-            rx, ry, dist, gap = self._geometry(pos)
-            fast = np.fmax(np.abs(speed), np.hypot(vel_now[:, 0], vel_now[:, 1]))
-            near = gap <= _stop_bound_m(fast, self.brake_mps2, GUARD_REACTION_S)[:, None]
-            ii, jj = np.nonzero(near)
-            pick = (rx[ii, jj], ry[ii, jj], dist[ii, jj], gap[ii, jj])
-            return ii.tolist(), *(c.tolist() for c in pick)
-        # A few pairs: the same operations in the same order, on Python floats.
-        cx, cy, guard_r = self._rows
-        drone: list[int] = []
-        rxs: list[float] = []
-        rys: list[float] = []
-        dists: list[float] = []
-        gaps: list[float] = []
-        for i, (p, v, s, r_i, a_i) in enumerate(
-            zip(pos.tolist(), vel_now.tolist(), speed.tolist(), guard_r, self._a_l, strict=True)
-        ):
-            f = max(abs(s), math.sqrt(v[0] * v[0] + v[1] * v[1]))
-            bound = _stop_bound_m(f, a_i, GUARD_REACTION_S)
-            for x0, y0, r in zip(cx, cy, r_i, strict=True):
-                rx = p[0] - x0
-                ry = p[1] - y0
-                d = math.sqrt(rx * rx + ry * ry)
-                if d - r <= bound:
-                    drone.append(i)
-                    rxs.append(rx)
-                    rys.append(ry)
-                    dists.append(d)
-                    gaps.append(d - r)
-        return drone, rxs, rys, dists, gaps
+        rx, ry, dist, gap = self._geometry(pos)
+        fast = np.fmax(np.abs(speed), np.hypot(vel_now[:, 0], vel_now[:, 1]))
+        near = gap <= _stop_bound_m(fast, self.brake_mps2, GUARD_REACTION_S)[:, None]
+        ii, jj = np.nonzero(near)
+        pick = (rx[ii, jj], ry[ii, jj], dist[ii, jj], gap[ii, jj])
+        return ii.tolist(), *(c.tolist() for c in pick)
 
     def _geometry(self, pos: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Every (drone, disc) pair at the (n, 3) positions ``pos``: (n, m) disc centre ->

@@ -26,6 +26,7 @@ from chaoswarm.core.geometry import Obstacles
 pytestmark = pytest.mark.physics
 
 sg = pytest.importorskip("sim3d.guards")
+obstacle_kernel = pytest.importorskip("sim3d._guard_kernel").obstacle_kernel
 
 REACTION_S = sg.GUARD_REACTION_S
 #: two discs whose guard zones a drone at DOUBLE_XY approaches at once when it flies north
@@ -311,3 +312,37 @@ def test_obstacle_guard_arms_only_near_a_disc(guard) -> None:  # type: ignore[no
     off = sg.ObstacleGuard(Obstacles(guard.center_m, guard.radius_m), bodies, enabled=False)
     off.arm(near, np.full(3, 12.0), 0.1)
     assert not off.armed
+
+
+def test_compiled_obstacle_scan_equals_the_full_computation_on_random_states() -> None:
+    """sim3d._guard_kernel (the sparse scan of a few pairs) against the dense numpy form on
+    random states around 1–5 random discs: every drone's (track, speed) bit for bit, the
+    hit counts, with capped drones, NaN velocities and two-disc fallbacks among them."""
+    rng = np.random.default_rng(12)
+    af = load_airframe("matrice300")
+    capped = fallbacks = 0
+    for _ in range(40):
+        m = int(rng.integers(1, 6))
+        obstacles = Obstacles(rng.uniform(0.0, 200.0, (m, 2)), rng.uniform(5.0, 30.0, m))
+        g = sg.ObstacleGuard(obstacles, sg.DroneBodies.of([af] * 3))
+        for _ in range(50):
+            pos = np.column_stack([rng.uniform(-20.0, 220.0, (3, 2)), np.full(3, 30.0)])
+            vel = rng.normal(0.0, 8.0, (3, 3))
+            track, speed = rng.uniform(-4.0, 4.0, 3), rng.uniform(-2.0, 16.0, 3)
+            if rng.random() < 0.05:
+                vel[int(rng.integers(3)), 0] = math.nan
+            v = sg._heading_velocity(track, speed)
+            out, hit = np.empty((3, 2)), np.empty(3, dtype=bool)
+            status = obstacle_kernel(
+                pos, vel, speed, v, g.cx, g.cy, g.guard_r, g.brake_mps2, sg.GUARD_REACTION_S,
+                sg._SKIP_REL, sg._SKIP_ABS_M, out, hit,
+            )  # fmt: skip
+            fallbacks += status == 2
+            hits0 = g.hits.copy()
+            got = g.apply(pos, vel, track, speed)
+            fast_hits, hits1 = g.hits - hits0, g.hits.copy()
+            ref = g.dense(pos, vel, v, track, speed)  # counts again: the same drones
+            assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+            assert np.array_equal(fast_hits, g.hits - hits1)
+            capped += int(fast_hits.sum())
+    assert capped > 100 and fallbacks > 5  # both paths were compared
