@@ -130,6 +130,8 @@ class Autopilots:
     @staticmethod
     def _estimated(g: _Group, nav: Navigation, truth: TrueState) -> EstimatedState:
         s = g.idx
+        if isinstance(s, slice):  # the whole fleet: the arrays themselves (a view is the same)
+            return EstimatedState(nav.pos, nav.vel, truth.rot, truth.omega_b)
         return EstimatedState(nav.pos[s], nav.vel[s], truth.rot[s], truth.omega_b[s])
 
     def estimate_wind(
@@ -168,11 +170,14 @@ class Autopilots:
         wind_est = self.estimator.estimate_mps
         for g in self.groups:
             s = g.idx
+            whole = isinstance(s, slice)  # one model: cmd and the estimate as they are
             out, g.state = g.cascade.step(
                 g.state,  # type: ignore[arg-type]  # set by start()
                 self._estimated(g, nav, truth),
-                CascadeCommand(cmd.track_rad[s], cmd.ground_speed_mps[s], cmd.altitude_m[s]),
-                wind_est[s],
+                cmd
+                if whole
+                else CascadeCommand(cmd.track_rad[s], cmd.ground_speed_mps[s], cmd.altitude_m[s]),
+                wind_est if whole else wind_est[s],
                 self._dt_ap,
             )
             if isinstance(s, slice):
