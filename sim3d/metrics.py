@@ -109,6 +109,19 @@ def min_pair_distance(pos_m: NDArray[np.float64], flying: NDArray[np.bool_]) -> 
     pts = np.asarray(pos_m, dtype=np.float64)[np.asarray(flying, dtype=bool)]
     if pts.shape[0] < 2:
         return math.inf
+    if pts.shape[0] <= 4:  # a few drones: the same sums in Python floats (no numpy calls)
+        xyz = pts.tolist()
+        best = math.inf
+        for i, (xi, yi, zi) in enumerate(xyz):
+            for xj, yj, zj in xyz[i + 1 :]:
+                dx, dy, dz = xi - xj, yi - yj, zi - zj
+                # add.reduce of a row of three: (dx² + dy²) + dz², in that order
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 != d2:
+                    return math.nan  # as np.min: a NaN wins
+                if d2 < best:
+                    best = d2
+        return math.sqrt(best)
     if pts.shape[0] <= 64:  # small fleets: all pairs at once
         ii, jj = _pairs(pts.shape[0])
         d = pts[ii] - pts[jj]
