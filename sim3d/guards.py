@@ -626,7 +626,8 @@ class ObstacleGuard(_Guard):
             return
         rel = pos_m[:, None, :2] - self.center_m[None, :, :]
         gap = np.sqrt(np.einsum("nmj,nmj->nm", rel, rel)) - self.guard_r
-        self.armed = bool((gap <= _reach_m(v_mps, self.brake_mps2, dt_s)[:, None]).any())
+        near = gap <= _reach_m(v_mps, self.brake_mps2, dt_s)[:, None]
+        self.armed = np.count_nonzero(near) > 0  # = near.any(), a third of its cost
 
     def apply(
         self,
@@ -777,7 +778,8 @@ class Geofence(_Guard):
         """
         gap = self.segments.distance_m(nav_xy_m) - self.margin_m
         reach = _reach_m(v_mps, self.brake_mps2, dt_s)
-        self.armed = bool(((gap <= reach + 1.0) | ~self.segments.contains(nav_xy_m)).any())
+        near = (gap <= reach + 1.0) | ~self.segments.contains(nav_xy_m)
+        self.armed = np.count_nonzero(near) > 0  # = near.any(), a third of its cost
 
     @property
     def near(self) -> bool:
@@ -791,7 +793,8 @@ class Geofence(_Guard):
         ``xy_m``: (n, 2) true positions, m. All inside: every excursion is 0 and the
         (≥ 0) running max stays as it is.
         """
-        if not self.segments.contains(xy_m).all():
+        inside = self.segments.contains(xy_m)
+        if np.count_nonzero(inside) != inside.size:  # = not inside.all(), cheaper
             out = np.where(counted, self.segments.outside_m(xy_m), 0.0)
             np.maximum(self.max_outside_m, out, out=self.max_outside_m)
 

@@ -199,7 +199,7 @@ class Navigation:
             j = math.floor(t * rate + 1e-9) + 1
             self.next_fix_k = step_at(j / rate, self.physics_hz)
         new = fix.new
-        if not new.any():
+        if not np.count_nonzero(new):  # = not new.any(), a third of its cost
             return
         epoch = float(fix.epoch_s[np.flatnonzero(new)[0]])
         pos_e, vel_e = self._history.at(epoch)

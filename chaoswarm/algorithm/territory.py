@@ -306,7 +306,8 @@ class CoverageGrid:
         mask = np.asarray(mask, dtype=bool)
         pos_m = np.asarray(pos_m)
         radius_m = np.asarray(radius_m)
-        if np.count_nonzero(mask) == mask.size:
+        full = np.count_nonzero(mask) == mask.size
+        if full:
             drone, cell = self.footprint_cells(pos_m, radius_m)
         else:
             idx = np.flatnonzero(mask)
@@ -317,7 +318,7 @@ class CoverageGrid:
         # Both key lists are strictly increasing (footprint_cells' order), so "entering"
         # (not in the previous footprint) is a sorted-membership test.
         prev = self._prev_keys
-        if prev.size and not mask.all():
+        if prev.size and not full:
             # A drone left out of this mark (no fresh report this tick) keeps its last
             # footprint: when it reports again from nearby, only the cells it has newly
             # reached count as entered, so a 5 Hz report at a 10 Hz tick is no re-scan.
