@@ -12,10 +12,11 @@ keeping the tangential part (the slide along the hazard):
 Each is *armed* once per mission tick only when some drone can reach its hazard during
 the tick (a provable bound), and then applied at every autopilot step. The obstacle guard
 scans the few (drone, disc) pairs a stopping-distance bound keeps (:func:`_stop_bound_m`)
-in plain Python floats, bit-identical to the dense numpy form, which stays as its
-fallback (two discs at once, many pairs): measured on
-``bench/sitl_speed.py``, the scalar scan buys ~11 % of the whole mission for the obstacle
-guard (kept). The geofence runs one compiled loop (:mod:`sim3d._fence_kernel`, bit-identical
+in one compiled loop (:mod:`sim3d._guard_kernel`; it replaced a scan in Python floats,
+which had bought ~11 % of ``bench/sitl_speed.py``'s mission over the dense form),
+bit-identical to the dense numpy form, which stays as its fallback (two discs at once,
+many pairs); the neighbour guard's scan is compiled the same way. The geofence runs one
+compiled loop (:mod:`sim3d._fence_kernel`, bit-identical
 to its numpy form :func:`_geofence_dense`, which stays as the reference and as the fallback
 for a drone capped by two segments at once): the numpy form's ~40 small calls were ~7 % of
 that mission.
@@ -36,7 +37,7 @@ from chaoswarm.core.airframes import Airframe
 from chaoswarm.core.geometry import Obstacles
 
 from ._fence_kernel import distance_kernel, fence_kernel
-from ._guard_kernel import obstacle_kernel
+from ._guard_kernel import neighbour_kernel, obstacle_kernel
 
 __all__ = [
     "GEOFENCE_MARGIN_M",
@@ -829,6 +830,36 @@ class Geofence(_Guard):
 PeerView = tuple[list[float], list[list[float]], list[list[float]], list[bool]]
 
 
+class _ViewTable:
+    """The neighbour guard's views as arrays for its compiled scan: row i is drone i's view
+    (report times ``t`` (n, n) s, positions ``q`` and velocities ``w`` (n, n, 2) m and m/s,
+    ``live`` (n, n) bool; ``has`` (n,): a view has arrived). A view is copied in once, when
+    a new one replaces the last (a snapshot is shared by a tick's packets and never
+    changed)."""
+
+    def __init__(self, n: int) -> None:
+        self.t = np.zeros((n, n))
+        self.q = np.zeros((n, n, 2))
+        self.w = np.zeros((n, n, 2))
+        self.live = np.zeros((n, n), dtype=np.bool_)
+        self.has = np.zeros(n, dtype=np.bool_)
+        self._seen: list[object] = [_UNSEEN] * n
+
+    def synced(self, views: Sequence[PeerView | None]) -> _ViewTable:
+        """The table holding ``views`` (one per drone)."""
+        seen = self._seen
+        for i, view in enumerate(views):
+            if view is not seen[i]:
+                seen[i] = view
+                self.has[i] = view is not None
+                if view is not None:
+                    self.t[i], self.q[i], self.w[i], self.live[i] = view
+        return self
+
+
+_UNSEEN = object()  # no view copied yet (None is a view: "nothing received")
+
+
 class NeighbourGuard(_Guard):
     """Onboard drone-drone collision prevention: each other drone is a moving disc.
 
@@ -843,9 +874,12 @@ class NeighbourGuard(_Guard):
     when both act, the pair brakes with twice the budget assumed, and the velocity loop's
     lag damps the overlap of their corrections.
 
-    One implementation: the pair scan runs in Python floats (a neighbour's disc moves, so
-    there is no fixed geometry to vectorise over); a drone capped by two neighbours at
-    once takes :func:`cap_approach` on the scanned pairs.
+    The pair scan runs compiled (:func:`sim3d._guard_kernel.neighbour_kernel` on the views
+    copied into a table once each): the Python scan's operations in its order, with
+    CPython's ``math.hypot`` reproduced (:func:`~sim3d._guard_kernel.py_hypot`); the Python
+    scan (:meth:`_pairs`) stays as the reference and takes over for a subnormal
+    coordinate. A drone capped by two neighbours at once takes :func:`cap_approach` on
+    the scanned pairs.
 
     Parameters
     ----------
@@ -870,8 +904,11 @@ class NeighbourGuard(_Guard):
             + 3.0 * math.sqrt(2.0) * self.nav_sigma_m
         )
         self._r = r.tolist()
-        #: per drone: the neighbour reports it last received, or None
+        self._radius = r
+        #: per drone: the neighbour reports it last received, or None (replaced, never
+        #: changed in place: the compiled scan copies each new one into its table once)
         self.views: list[PeerView | None] = [None] * bodies.n
+        self._table = _ViewTable(bodies.n)
 
     def arm(
         self,
@@ -928,22 +965,71 @@ class NeighbourGuard(_Guard):
         navigation solution, m and m/s; ``track``/``speed``: (n,) the command so far.
         """
         vel_cmd = _heading_velocity(track, speed)
+        tab = self._table.synced(self.views)
+        n = vel_cmd.shape[0]
+        out, hit = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+        pairs = np.empty((n * n, 4))
+        status, m, n_capped = neighbour_kernel(
+            t_s, np.asarray(flying, dtype=np.bool_), tab.has, tab.t, tab.q, tab.w, tab.live,
+            nav_pos, vel_cmd, nav_vel, self.brake_mps2, self._radius, GUARD_REACTION_S,
+            _SKIP_REL, _SKIP_ABS_M, pairs, out, hit,
+        )  # fmt: skip
+        if status == 3:  # a subnormal distance or speed: the Python scan's math.hypot
+            return self._apply_python(t_s, flying, nav_pos, nav_vel, vel_cmd, track, speed)
+        if m == 0 or (status == 1 and n_capped == 0):  # nothing changed (most steps)
+            return track, speed
+        if status == 1:
+            rows = out.tolist()
+            capped = {i: (rows[i][0], rows[i][1]) for i, h in enumerate(hit.tolist()) if h}
+            return self._counted_pairs(capped, track, speed)
+        kept = pairs[:m].T
+        drone = kept[0].astype(np.intp).tolist()
+        return self._dense_cap(flying, nav_vel, vel_cmd, drone, *kept[1:].tolist(), track, speed)
+
+    def _apply_python(
+        self,
+        t_s: float,
+        flying: list[bool],
+        nav_pos: FloatArray,
+        nav_vel: FloatArray,
+        vel_cmd: FloatArray,
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
+        """:meth:`apply` in Python floats (the reference the compiled scan equals; taken
+        for a subnormal coordinate, where :func:`~sim3d._guard_kernel.py_hypot` stops)."""
         vc, vn = vel_cmd.tolist(), nav_vel[:, :2].tolist()
         drone, ux, uy, v_allow = self._pairs(t_s, flying, nav_pos[:, :2].tolist(), vc, vn)
         if not drone:
             return track, speed
         capped = _cap_pairs(drone, ux, uy, v_allow, vc, vn)
         if capped is None:  # two neighbours capping one drone (or a NaN): the dense cap
-            n, m = len(flying), len(drone)
-            toward = np.zeros((n, m, 2))
-            allow = np.full((n, m), np.inf)
-            cols = np.arange(m)
-            toward[drone, cols, 0] = ux
-            toward[drone, cols, 1] = uy
-            allow[drone, cols] = v_allow
-            v, hit = cap_approach(vel_cmd, toward, allow, nav_vel[:, :2])
-            return self._counted(v, hit, track, speed)
+            return self._dense_cap(flying, nav_vel, vel_cmd, drone, ux, uy, v_allow, track, speed)
         return self._counted_pairs(capped, track, speed)
+
+    def _dense_cap(
+        self,
+        flying: list[bool],
+        nav_vel: FloatArray,
+        vel_cmd: FloatArray,
+        drone: list[int],
+        ux: list[float],
+        uy: list[float],
+        v_allow: list[float],
+        track: FloatArray,
+        speed: FloatArray,
+    ) -> TrackSpeed:
+        """:func:`cap_approach` on the scanned pairs (two neighbours capping one drone, or a
+        NaN): (p,) drone, unit vector toward the neighbour, allowed approach speed, m/s."""
+        n, m = len(flying), len(drone)
+        toward = np.zeros((n, m, 2))
+        allow = np.full((n, m), np.inf)
+        cols = np.arange(m)
+        toward[drone, cols, 0] = ux
+        toward[drone, cols, 1] = uy
+        allow[drone, cols] = v_allow
+        v, hit = cap_approach(vel_cmd, toward, allow, nav_vel[:, :2])
+        return self._counted(v, hit, track, speed)
 
     def _pairs(
         self,

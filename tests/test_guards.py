@@ -346,3 +346,76 @@ def test_compiled_obstacle_scan_equals_the_full_computation_on_random_states() -
             assert np.array_equal(fast_hits, g.hits - hits1)
             capped += int(fast_hits.sum())
     assert capped > 100 and fallbacks > 5  # both paths were compared
+
+
+def test_compiled_hypot_is_pythons_math_hypot_bit_for_bit() -> None:
+    """sim3d._guard_kernel.py_hypot against math.hypot (which the C library's hypot misses
+    in the last bit for ~0.5 % of inputs) on 60 000 random pairs over 1e-150–1e150 m, zeros
+    and tiny ratios among them; inf, NaN and signed zeros as math.hypot; a subnormal
+    largest coordinate gives the −1 that sends the guard to its Python scan."""
+    hyp = pytest.importorskip("sim3d._guard_kernel").py_hypot
+    rng = np.random.default_rng(5)
+    for scale in (1e-150, 1e-3, 1.0, 30.0, 1e5, 1e150):
+        x = rng.normal(size=10_000) * scale
+        y = rng.normal(size=10_000) * scale * rng.uniform(0.0, 2.0, 10_000)
+        x[::97], y[::89] = 0.0, y[::89] * 1e-12
+        for a, b in zip(x.tolist(), y.tolist(), strict=True):
+            assert hyp(a, b) == math.hypot(a, b), (a, b)
+    for a, b in [(math.inf, math.nan), (math.nan, -math.inf), (-0.0, 0.0), (-3.0, 4.0)]:
+        assert hyp(a, b) == math.hypot(a, b)
+    assert math.isnan(hyp(math.nan, 1.0)) and hyp(1e-310, 0.0) == -1.0
+
+
+def test_compiled_neighbour_scan_equals_the_python_scan_on_random_states() -> None:
+    """NeighbourGuard.apply (sim3d._guard_kernel.neighbour_kernel on the view table) against
+    its Python scan on 1 500 random states of 2–5 drones: missing, stale, kept and replaced
+    views, dead drones, NaN velocities; (track, speed) and the hit counts bit for bit, with
+    capped drones and the dense cap of a drone capped twice among them."""
+    rng = np.random.default_rng(8)
+    af = load_airframe("matrice300")
+    capped = dense = 0
+    for _ in range(50):
+        n = int(rng.integers(2, 6))
+        bodies = sg.DroneBodies.of([af] * n)
+        sigma = float(rng.uniform(0.0, 3.0))
+        fast, ref = sg.NeighbourGuard(bodies, sigma), sg.NeighbourGuard(bodies, sigma)
+        spread = rng.uniform(5.0, 80.0)
+        for _ in range(30):
+            t = float(rng.uniform(0.0, 60.0))
+            views: list = list(fast.views)
+            if views[0] is None or rng.random() < 0.5:  # replaced (else the table is reused)
+                views = []
+                for _i in range(n):
+                    w = rng.normal(0.0, 8.0, (n, 2))
+                    if rng.random() < 0.02:
+                        w[int(rng.integers(n)), 0] = math.nan
+                    view = (
+                        (t - rng.uniform(0.0, 1.5, n)).tolist(),
+                        rng.normal(0.0, spread, (n, 2)).tolist(),
+                        w.tolist(),
+                        (rng.random(n) < 0.9).tolist(),
+                    )
+                    views.append(None if rng.random() < 0.1 else view)
+            fast.views, ref.views = views, list(views)
+            pos = np.column_stack([rng.normal(0.0, spread, (n, 2)), np.full(n, 30.0)])
+            vel = np.column_stack([rng.normal(0.0, 8.0, (n, 2)), np.zeros(n)])
+            if rng.random() < 0.02:
+                vel[int(rng.integers(n)), 1] = math.nan
+            track, speed = rng.uniform(-4.0, 4.0, n), rng.uniform(0.0, 16.0, n)
+            flying = (rng.random(n) < 0.9).tolist()
+            hits0 = fast.hits.copy()
+            got = fast.apply(t, flying, pos, vel, track, speed)
+            v = sg._heading_velocity(track, speed)
+            want = ref._apply_python(t, flying, pos, vel, v, track, speed)
+            assert np.array_equal(got[0], want[0], equal_nan=True)
+            assert np.array_equal(got[1], want[1], equal_nan=True)
+            assert np.array_equal(fast.hits, ref.hits)
+            capped += int((fast.hits - hits0).sum())
+            dense += int(sg._cap_pairs(*_scan(ref, t, flying, pos, vel, v)) is None)
+    assert capped > 200 and dense > 20  # both the sparse and the dense cap were compared
+
+
+def _scan(g: sg.NeighbourGuard, t: float, flying: list, pos, vel, v):  # type: ignore[no-untyped-def]
+    """The Python scan's pairs and the (command, velocity) lists _cap_pairs takes."""
+    vc, vn = v.tolist(), vel[:, :2].tolist()
+    return (*g._pairs(t, flying, pos[:, :2].tolist(), vc, vn), vc, vn)
