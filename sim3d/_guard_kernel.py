@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["neighbour_kernel", "obstacle_kernel", "py_hypot"]
+__all__ = ["hypot_matches_python", "neighbour_kernel", "obstacle_kernel", "py_hypot"]
 
 
 @njit(cache=True, inline="always")
@@ -280,3 +280,29 @@ def _cap_scanned(
         elif excess != 0.0:
             return 2, c
     return 1, c
+
+
+@njit(cache=True)
+def _hypots(x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    for i in range(x.shape[0]):
+        out[i] = py_hypot(x[i], y[i])
+
+
+_MATCHES: list[bool] = []  # the check below, once per process
+
+
+def hypot_matches_python() -> bool:
+    """Whether :func:`py_hypot` is this interpreter's ``math.hypot`` on 4 096 probe pairs
+    (CPython 3.11's algorithm is reproduced; another version may round differently, and
+    the neighbour guard then keeps its Python scan). Where the C library's hypot differs
+    from CPython 3.11's in ~0.5 % of pairs, 4 096 probes miss a differing algorithm with
+    odds of ~1e-9."""
+    if not _MATCHES:
+        rng = np.random.default_rng(20261218)
+        x = rng.normal(0.0, 30.0, 4096)
+        y = rng.normal(0.0, 30.0, 4096) * rng.uniform(0.0, 2.0, 4096)
+        got = np.empty(4096)
+        _hypots(x, y, got)
+        want = [math.hypot(a, b) for a, b in zip(x.tolist(), y.tolist(), strict=True)]
+        _MATCHES.append(got.tolist() == want)
+    return _MATCHES[0]

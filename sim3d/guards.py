@@ -37,7 +37,7 @@ from chaoswarm.core.airframes import Airframe
 from chaoswarm.core.geometry import Obstacles
 
 from ._fence_kernel import distance_kernel, fence_kernel
-from ._guard_kernel import neighbour_kernel, obstacle_kernel
+from ._guard_kernel import hypot_matches_python, neighbour_kernel, obstacle_kernel
 
 __all__ = [
     "GEOFENCE_MARGIN_M",
@@ -878,7 +878,8 @@ class NeighbourGuard(_Guard):
     copied into a table once each): the Python scan's operations in its order, with
     CPython's ``math.hypot`` reproduced (:func:`~sim3d._guard_kernel.py_hypot`); the Python
     scan (:meth:`_pairs`) stays as the reference and takes over for a subnormal
-    coordinate. A drone capped by two neighbours at once takes :func:`cap_approach` on
+    coordinate, or everywhere on an interpreter whose ``math.hypot`` rounds otherwise
+    (:func:`~sim3d._guard_kernel.hypot_matches_python`). A drone capped by two neighbours at once takes :func:`cap_approach` on
     the scanned pairs.
 
     Parameters
@@ -909,6 +910,7 @@ class NeighbourGuard(_Guard):
         #: changed in place: the compiled scan copies each new one into its table once)
         self.views: list[PeerView | None] = [None] * bodies.n
         self._table = _ViewTable(bodies.n)
+        self._compiled = hypot_matches_python()  # else the Python scan (another CPython)
 
     def arm(
         self,
@@ -965,6 +967,8 @@ class NeighbourGuard(_Guard):
         navigation solution, m and m/s; ``track``/``speed``: (n,) the command so far.
         """
         vel_cmd = _heading_velocity(track, speed)
+        if not self._compiled:
+            return self._apply_python(t_s, flying, nav_pos, nav_vel, vel_cmd, track, speed)
         tab = self._table.synced(self.views)
         n = vel_cmd.shape[0]
         out, hit = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
