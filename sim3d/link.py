@@ -60,6 +60,9 @@ class Link:
         return {"latency_s": self.latency_s, "jitter_s": self.jitter_s, "loss": self.loss}
 
 
+_NEVER = 2**62  #: DelayLine.next_due of an empty line
+
+
 def _steps(delay_s: float, step_s: float) -> int:
     # Round up, but let k·step_s that is exact up to round-off stay k (0.1 s at 240 Hz = 24).
     return max(0, math.ceil(delay_s / step_s - 1e-9))
@@ -101,6 +104,8 @@ class DelayLine(Generic[T]):
         self._heap: list[tuple[int, int, T]] = []  # (due step, push sequence, item)
         self._seq = itertools.count()
         self._last_due = -(2**62)
+        #: due step of the next item out (2**62 when empty): the receivers' cheap test
+        self.next_due = _NEVER
         self._blackouts: list[tuple[float, float]] = []
         self.n_pushed = 0  #: items offered to the line
         self.n_lost = 0  #: items dropped (random loss or blackout)
@@ -131,6 +136,7 @@ class DelayLine(Generic[T]):
         due = max(due, self._last_due)  # FIFO: never before an earlier item
         self._last_due = due
         heapq.heappush(self._heap, (due, next(self._seq), item))
+        self.next_due = self._heap[0][0]
         return True
 
     def pop_ready(self, k: int) -> list[T]:
@@ -138,6 +144,7 @@ class DelayLine(Generic[T]):
         out: list[T] = []
         while self._heap and self._heap[0][0] <= k:
             out.append(heapq.heappop(self._heap)[2])
+        self.next_due = self._heap[0][0] if self._heap else _NEVER
         return out
 
     def __len__(self) -> int:

@@ -149,7 +149,7 @@ class Telemetry:
         With the relay on, the packet's reports go into ``views`` (per drone).
         """
         for i, line in enumerate(self.uplink):
-            if len(line):
+            if line.next_due <= k:  # else nothing is due: no pop_ready call (48 Hz × n)
                 got = line.pop_ready(k)
                 if got:
                     if self.relay:  # the packet also relays the others' telemetry
@@ -198,7 +198,7 @@ class Telemetry:
         """
         arrived = np.zeros(self._n, dtype=bool)
         for i, line in enumerate(self.downlink):
-            if len(line):
+            if line.next_due <= k:
                 got = line.pop_ready(k)
                 if got:
                     _t, x, y, ve, vn, age = got[-1]

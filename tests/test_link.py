@@ -145,3 +145,16 @@ def test_fifo_delivers_a_subsequence_within_the_delay_bounds(
     assert items == sorted(items) and len(set(items)) == len(items)
     assert all(lo <= k - i <= hi for i, k in out)
     assert len(line) == 0 and len(out) == line.n_pushed - line.n_lost
+
+
+def test_next_due_is_the_head_of_the_line() -> None:
+    """``next_due`` (the receivers' skip test) is the due step of the next item out: 0.2 s
+    at 10 Hz is 2 steps; empty, it is never due."""
+    line = DelayLine(Link(latency_s=0.2), step_s=0.1, rng=np.random.default_rng(0))
+    assert line.next_due > 10**15
+    line.push(0, "a")
+    line.push(3, "b")
+    assert line.next_due == 2
+    assert line.pop_ready(1) == [] and line.next_due == 2
+    assert line.pop_ready(2) == ["a"] and line.next_due == 5
+    assert line.pop_ready(5) == ["b"] and line.next_due > 10**15
