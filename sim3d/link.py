@@ -60,6 +60,9 @@ class Link:
         return {"latency_s": self.latency_s, "jitter_s": self.jitter_s, "loss": self.loss}
 
 
+_NEVER = 2**62  #: DelayLine.next_due of an empty line
+
+
 def _steps(delay_s: float, step_s: float) -> int:
     # Round up, but let k·step_s that is exact up to round-off stay k (0.1 s at 240 Hz = 24).
     return max(0, math.ceil(delay_s / step_s - 1e-9))
@@ -101,6 +104,8 @@ class DelayLine(Generic[T]):
         self._heap: list[tuple[int, int, T]] = []  # (due step, push sequence, item)
         self._seq = itertools.count()
         self._last_due = -(2**62)
+        #: due step of the next item out (2**62 when empty): the receivers' cheap test
+        self.next_due = _NEVER
         self._blackouts: list[tuple[float, float]] = []
         self.n_pushed = 0  #: items offered to the line
         self.n_lost = 0  #: items dropped (random loss or blackout)
@@ -119,14 +124,19 @@ class DelayLine(Generic[T]):
     def push(self, k: int, item: T) -> bool:
         """Send ``item`` at step ``k``; returns False if it was lost (random loss or blackout)."""
         self.n_pushed += 1
-        u_loss, u_jitter = self._rng.random(2)
-        if u_loss < self.link.loss or self.in_blackout(k):
+        # Two scalar draws: the values of random(2), in its order (the Generator fills an
+        # array from the same stream), without building and unpacking a 2-array (~1 µs).
+        u_loss = self._rng.random()
+        u_jitter = self._rng.random()
+        link = self.link
+        if u_loss < link.loss or (self._blackouts and self.in_blackout(k)):
             self.n_lost += 1
             return False
-        due = k + _steps(self.link.latency_s + u_jitter * self.link.jitter_s, self.step_s)
+        due = k + _steps(link.latency_s + u_jitter * link.jitter_s, self.step_s)
         due = max(due, self._last_due)  # FIFO: never before an earlier item
         self._last_due = due
         heapq.heappush(self._heap, (due, next(self._seq), item))
+        self.next_due = self._heap[0][0]
         return True
 
     def pop_ready(self, k: int) -> list[T]:
@@ -134,6 +144,7 @@ class DelayLine(Generic[T]):
         out: list[T] = []
         while self._heap and self._heap[0][0] <= k:
             out.append(heapq.heappop(self._heap)[2])
+        self.next_due = self._heap[0][0] if self._heap else _NEVER
         return out
 
     def __len__(self) -> int:

@@ -149,7 +149,7 @@ class Telemetry:
         With the relay on, the packet's reports go into ``views`` (per drone).
         """
         for i, line in enumerate(self.uplink):
-            if len(line):
+            if line.next_due <= k:  # else nothing is due: no pop_ready call (48 Hz × n)
                 got = line.pop_ready(k)
                 if got:
                     if self.relay:  # the packet also relays the others' telemetry
@@ -198,7 +198,7 @@ class Telemetry:
         """
         arrived = np.zeros(self._n, dtype=bool)
         for i, line in enumerate(self.downlink):
-            if len(line):
+            if line.next_due <= k:
                 got = line.pop_ready(k)
                 if got:
                     _t, x, y, ve, vn, age = got[-1]
@@ -217,10 +217,12 @@ class Telemetry:
         arrived: NDArray[np.bool_],
         active: NDArray[np.bool_],
         energy_wh: NDArray[np.float64],
+        wind_est_mps: NDArray[np.float64] | None = None,
     ) -> Observation:
         """What the ground station sees at ``t_s``: the newest reports (``arrived``: (n,)
-        a usable one came this tick; ``active``: (n,) flying). Heading from the reported
-        velocity, held below :data:`HEADING_MIN_SPEED_MPS`."""
+        a usable one came this tick; ``active``: (n,) flying; ``wind_est_mps``: (n, 2) the
+        drones' wind estimates, m/s, or None). Heading from the reported velocity, held
+        below :data:`HEADING_MIN_SPEED_MPS`."""
         speed = np.hypot(self.rep_vel[:, 0], self.rep_vel[:, 1])
         moving = arrived & (speed >= HEADING_MIN_SPEED_MPS)
         self.rep_heading[moving] = np.arctan2(self.rep_vel[moving, 1], self.rep_vel[moving, 0])
@@ -232,6 +234,7 @@ class Telemetry:
             active=active,
             reporting=arrived & active,
             energy_wh=energy_wh,
+            wind_est_mps=wind_est_mps,
         )
 
     def counts(self) -> dict[str, Any]:

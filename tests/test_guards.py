@@ -26,6 +26,7 @@ from chaoswarm.core.geometry import Obstacles
 pytestmark = pytest.mark.physics
 
 sg = pytest.importorskip("sim3d.guards")
+obstacle_kernel = pytest.importorskip("sim3d._guard_kernel").obstacle_kernel
 
 REACTION_S = sg.GUARD_REACTION_S
 #: two discs whose guard zones a drone at DOUBLE_XY approaches at once when it flies north
@@ -311,3 +312,110 @@ def test_obstacle_guard_arms_only_near_a_disc(guard) -> None:  # type: ignore[no
     off = sg.ObstacleGuard(Obstacles(guard.center_m, guard.radius_m), bodies, enabled=False)
     off.arm(near, np.full(3, 12.0), 0.1)
     assert not off.armed
+
+
+def test_compiled_obstacle_scan_equals_the_full_computation_on_random_states() -> None:
+    """sim3d._guard_kernel (the sparse scan of a few pairs) against the dense numpy form on
+    random states around 1–5 random discs: every drone's (track, speed) bit for bit, the
+    hit counts, with capped drones, NaN velocities and two-disc fallbacks among them."""
+    rng = np.random.default_rng(12)
+    af = load_airframe("matrice300")
+    capped = fallbacks = 0
+    for _ in range(40):
+        m = int(rng.integers(1, 6))
+        obstacles = Obstacles(rng.uniform(0.0, 200.0, (m, 2)), rng.uniform(5.0, 30.0, m))
+        g = sg.ObstacleGuard(obstacles, sg.DroneBodies.of([af] * 3))
+        for _ in range(50):
+            pos = np.column_stack([rng.uniform(-20.0, 220.0, (3, 2)), np.full(3, 30.0)])
+            vel = rng.normal(0.0, 8.0, (3, 3))
+            track, speed = rng.uniform(-4.0, 4.0, 3), rng.uniform(-2.0, 16.0, 3)
+            if rng.random() < 0.05:
+                vel[int(rng.integers(3)), 0] = math.nan
+            v = sg._heading_velocity(track, speed)
+            out, hit = np.empty((3, 2)), np.empty(3, dtype=bool)
+            status = obstacle_kernel(
+                pos, vel, speed, v, g.cx, g.cy, g.guard_r, g.brake_mps2, sg.GUARD_REACTION_S,
+                sg._SKIP_REL, sg._SKIP_ABS_M, out, hit,
+            )  # fmt: skip
+            fallbacks += status == 2
+            hits0 = g.hits.copy()
+            got = g.apply(pos, vel, track, speed)
+            fast_hits, hits1 = g.hits - hits0, g.hits.copy()
+            ref = g.dense(pos, vel, v, track, speed)  # counts again: the same drones
+            assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+            assert np.array_equal(fast_hits, g.hits - hits1)
+            capped += int(fast_hits.sum())
+    assert capped > 100 and fallbacks > 5  # both paths were compared
+
+
+def test_compiled_hypot_is_pythons_math_hypot_bit_for_bit() -> None:
+    """sim3d._guard_kernel.py_hypot against math.hypot (which the C library's hypot misses
+    in the last bit for ~0.5 % of inputs) on 60 000 random pairs over 1e-150–1e150 m, zeros
+    and tiny ratios among them; inf, NaN and signed zeros as math.hypot; a subnormal
+    largest coordinate gives the −1 that sends the guard to its Python scan."""
+    hyp = pytest.importorskip("sim3d._guard_kernel").py_hypot
+    rng = np.random.default_rng(5)
+    for scale in (1e-150, 1e-3, 1.0, 30.0, 1e5, 1e150):
+        x = rng.normal(size=10_000) * scale
+        y = rng.normal(size=10_000) * scale * rng.uniform(0.0, 2.0, 10_000)
+        x[::97], y[::89] = 0.0, y[::89] * 1e-12
+        for a, b in zip(x.tolist(), y.tolist(), strict=True):
+            assert hyp(a, b) == math.hypot(a, b), (a, b)
+    for a, b in [(math.inf, math.nan), (math.nan, -math.inf), (-0.0, 0.0), (-3.0, 4.0)]:
+        assert hyp(a, b) == math.hypot(a, b)
+    assert math.isnan(hyp(math.nan, 1.0)) and hyp(1e-310, 0.0) == -1.0
+
+
+def test_compiled_neighbour_scan_equals_the_python_scan_on_random_states() -> None:
+    """NeighbourGuard.apply (sim3d._guard_kernel.neighbour_kernel on the view table) against
+    its Python scan on 1 500 random states of 2–5 drones: missing, stale, kept and replaced
+    views, dead drones, NaN velocities; (track, speed) and the hit counts bit for bit, with
+    capped drones and the dense cap of a drone capped twice among them."""
+    rng = np.random.default_rng(8)
+    af = load_airframe("matrice300")
+    capped = dense = 0
+    for _ in range(50):
+        n = int(rng.integers(2, 6))
+        bodies = sg.DroneBodies.of([af] * n)
+        sigma = float(rng.uniform(0.0, 3.0))
+        fast, ref = sg.NeighbourGuard(bodies, sigma), sg.NeighbourGuard(bodies, sigma)
+        spread = rng.uniform(5.0, 80.0)
+        for _ in range(30):
+            t = float(rng.uniform(0.0, 60.0))
+            views: list = list(fast.views)
+            if views[0] is None or rng.random() < 0.5:  # replaced (else the table is reused)
+                views = []
+                for _i in range(n):
+                    w = rng.normal(0.0, 8.0, (n, 2))
+                    if rng.random() < 0.02:
+                        w[int(rng.integers(n)), 0] = math.nan
+                    view = (
+                        (t - rng.uniform(0.0, 1.5, n)).tolist(),
+                        rng.normal(0.0, spread, (n, 2)).tolist(),
+                        w.tolist(),
+                        (rng.random(n) < 0.9).tolist(),
+                    )
+                    views.append(None if rng.random() < 0.1 else view)
+            fast.views, ref.views = views, list(views)
+            pos = np.column_stack([rng.normal(0.0, spread, (n, 2)), np.full(n, 30.0)])
+            vel = np.column_stack([rng.normal(0.0, 8.0, (n, 2)), np.zeros(n)])
+            if rng.random() < 0.02:
+                vel[int(rng.integers(n)), 1] = math.nan
+            track, speed = rng.uniform(-4.0, 4.0, n), rng.uniform(0.0, 16.0, n)
+            flying = (rng.random(n) < 0.9).tolist()
+            hits0 = fast.hits.copy()
+            got = fast.apply(t, flying, pos, vel, track, speed)
+            v = sg._heading_velocity(track, speed)
+            want = ref._apply_python(t, flying, pos, vel, v, track, speed)
+            assert np.array_equal(got[0], want[0], equal_nan=True)
+            assert np.array_equal(got[1], want[1], equal_nan=True)
+            assert np.array_equal(fast.hits, ref.hits)
+            capped += int((fast.hits - hits0).sum())
+            dense += int(sg._cap_pairs(*_scan(ref, t, flying, pos, vel, v)) is None)
+    assert capped > 200 and dense > 20  # both the sparse and the dense cap were compared
+
+
+def _scan(g: sg.NeighbourGuard, t: float, flying: list, pos, vel, v):  # type: ignore[no-untyped-def]
+    """The Python scan's pairs and the (command, velocity) lists _cap_pairs takes."""
+    vc, vn = v.tolist(), vel[:, :2].tolist()
+    return (*g._pairs(t, flying, pos[:, :2].tolist(), vc, vn), vc, vn)
