@@ -205,6 +205,17 @@ _CRASH_REASONS = frozenset(
 )
 
 
+def _world_of(spec: PlantSpec) -> World:
+    """The mission's PyBullet world: its rate, integrator sub-steps and obstacle cylinders."""
+    pc = spec.stages.physics
+    return World(
+        pc.physics_hz,
+        obstacles=spec.area.obstacles,
+        obstacle_height_m=pc.obstacle_height_m,
+        substeps=pc.substeps,
+    )
+
+
 class PhysicsPlant:
     """n PyBullet multirotors flying the swarm's commands through links, GNSS and wind.
 
@@ -252,12 +263,7 @@ class PhysicsPlant:
         self.autopilot_hz = int(pc.autopilot_hz)
         self._dt = 1.0 / self.physics_hz
         self._k = 0  # global physics step
-        self._world = World(
-            self.physics_hz,
-            obstacles=spec.area.obstacles,
-            obstacle_height_m=pc.obstacle_height_m,
-            substeps=pc.substeps,
-        )
+        self._world = _world_of(spec)
         airframes = [load_airframe(m) for m in spec.fleet.model]
         bodies = DroneBodies.of(airframes)
         self._obstacle = ObstacleGuard(spec.area.obstacles, bodies, enabled=obstacle_guard)
