@@ -56,9 +56,6 @@ def _nonneg(key: str, v: float, hi: float | None = None) -> None:
 @dataclass(frozen=True, slots=True)
 class PhysicsConfig:
     physics_hz: int = 240
-    #: PyBullet integrator sub-steps per physics step (forces held over them); 2 keeps the
-    #: attitude step error under 2 % at 240 Hz (docs/physics.md)
-    substeps: int = 2
     autopilot_hz: int = 48
     altitude_m: float = 30.0
     ground_effect: bool = False
@@ -67,6 +64,9 @@ class PhysicsConfig:
     #: ± this fraction of the airframe's nominal values (stream ``MISMATCH``); the autopilot,
     #: its gain design and the wind estimator know only the nominal ones (docs/sitl.md)
     model_mismatch: float = 0.1
+    #: PyBullet integrator sub-steps per physics step (forces held over them); 2 keeps the
+    #: attitude step error under 2 % at 240 Hz (docs/physics.md)
+    substeps: int = 2
 
     def __post_init__(self) -> None:
         if not 1 <= self.physics_hz <= L.MAX_PHYSICS_HZ:
