@@ -246,3 +246,41 @@ def test_rotor_thrust_is_the_root_from_any_start_and_continuous_at_zero_axial_fl
     above, _ = rotor_thrust(base, klw, 2.0, 1e-9, a2, 0.0)
     below, _ = rotor_thrust(base, klw, 2.0, -1e-9, a2, 0.0)
     assert below == pytest.approx(above, rel=1e-7)
+
+
+# -- the sub-steps key -------------------------------------------------------------------
+def test_substeps_default_bounds_and_a_bad_value_on_the_command_line(
+    tmp_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pathlib import Path
+
+    from chaoswarm.app.cli import main
+    from chaoswarm.core.config import PhysicsConfig
+    from chaoswarm.core.errors import ScenarioError
+
+    assert PhysicsConfig().substeps == 2
+    for bad in (0, 17, True):
+        with pytest.raises(ScenarioError, match="substeps"):
+            PhysicsConfig(substeps=bad)
+        with pytest.raises(ScenarioError, match=r"physics\.substeps"):
+            World(240, substeps=bad)
+    scn = Path(__file__).resolve().parents[1] / "scenarios" / "sitl_calm.toml"
+    out = tmp_path / "out"
+    code = main(["run", str(scn), "--set", "physics.substeps=0", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "physics.substeps" in err, err
+    assert not out.exists()
+
+
+def test_the_integrator_is_deterministic_per_substeps_and_two_differ_from_one() -> None:
+    """The same sub-steps give the same flight bit for bit; 2 sub-steps another one."""
+    af = load_airframe("x500")
+    runs = []
+    for sub in (1, 1, 2):
+        with World(240, substeps=sub) as w:
+            s = MultirotorSwarm(w, [af], [[0.0, 0.0, 30.0]])
+            cmd = np.full((1, s.k), 1.01 * af.hover_rotor_speed_radps)
+            s.step(cmd, None, 48)
+            runs.append(np.concatenate([a[0] for a in s.state()]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert not np.array_equal(runs[0], runs[2])  # two sub-steps integrate differently
