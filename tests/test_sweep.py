@@ -458,3 +458,19 @@ def test_grid_sweep_keeps_coverage_and_no_degradation_section(tmp_path: Path) ->
     assert "primary_metric" not in summary[0] and "crashes_mean" not in summary[0]
     text = sw.render_findings(spec, points, rows)
     assert "How the swarm degrades" not in text and "true coverage" not in text
+
+
+def test_a_physics_trial_row_carries_every_figure_the_degradation_report_reads() -> None:
+    """The row of a real physics trial (the CI calm scenario, 15 s) has the columns that
+    summary.csv and "How the swarm degrades" average: a column missing from the experiment's
+    row list is silently absent from every physics sweep (min_separation_m was)."""
+    pytest.importorskip("pybullet")
+    from chaoswarm.evaluation.experiment import TrialTask, run_trial
+    from chaoswarm.evaluation.sweep.table import SUMMARY_PHYSICS_METRICS
+    from chaoswarm.mission.scenario import Mode, PlantKind, load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "ci" / "ci_physics_calm.toml")
+    row = run_trial(TrialTask(sc, 0, Mode.ADAPTIVE, PlantKind.PHYSICS, sc.seed))
+    for k in SUMMARY_PHYSICS_METRICS:
+        assert k in row and math.isfinite(row[k]), k
+    assert row["min_separation_m"] > 0

@@ -39,6 +39,7 @@ PHYSICS_METRICS = (
     "crashes",
     "wind_estimate_error_mps",
     "track_error_deg",
+    "min_separation_m",
 )
 SERIES_STEP_S = 1.0  #: coverage-vs-time samples kept per trial
 #: trials.csv columns of result.json's ``time_to_coverage_s`` (level, column)
