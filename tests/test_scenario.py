@@ -259,3 +259,12 @@ def test_impossible_clearance_names_the_clearance() -> None:
     with pytest.raises(ScenarioError) as e:
         prepare(s)
     assert "territory.random_obstacles.clearance_m = 10000.0" in str(e.value)
+
+
+def test_a_gust_without_a_mean_wind_is_refused_at_load() -> None:
+    """The 1 − cos gust travels with the mean wind: at 0 m/s the PyBullet model had no front
+    and failed at the plant's start, after a sweep had been launched."""
+    with pytest.raises(ScenarioError, match=r"wind\.speed_mps") as e:
+        load_scenario(SCEN / "sitl_wind.toml", {"wind.model": "gust", "wind.speed_mps": 0.0})
+    assert "gust" in str(e.value)
+    load_scenario(SCEN / "sitl_wind.toml", {"wind.model": "constant", "wind.speed_mps": 0.0})

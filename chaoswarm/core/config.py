@@ -107,6 +107,9 @@ class WindConfig:
         _positive("turbulence_airspeed_mps", self.turbulence_airspeed_mps, L.MAX_SPEED_MPS)
         _finite("shear_exponent", self.shear_exponent, lo=0.0, hi=1.0)
         _positive("shear_ref_height_m", self.shear_ref_height_m, L.MAX_ALTITUDE_M)
+        if self.model is WindModel.GUST and self.speed_mps == 0.0:
+            # the 1 − cos gust travels with the mean wind: without one it has no front
+            raise ScenarioError("speed_mps", self.speed_mps, 'a number > 0 with model = "gust"')
 
 
 @dataclass(frozen=True, slots=True)

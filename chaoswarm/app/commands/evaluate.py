@@ -115,7 +115,8 @@ def handle_compare(args: argparse.Namespace) -> int:
         print(json.dumps(rep.to_json()))
     else:
         sys.stdout.write(render_compare(rep))
-        print(f"wrote {out}/compare.json, compare.md, grid/ and physics/ tables and plots")
+        what = "tables" if args.no_plots else "tables and plots"
+        print(f"wrote {out}/compare.json, compare.md, grid/ and physics/ {what}")
     return 0
 
 
