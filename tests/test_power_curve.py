@@ -41,7 +41,7 @@ def curves() -> dict:
 _MATRICE_GAP = (
     "issue #12's 10 % criterion, not met for the Matrice since thrust depends on the inflow: "
     "its fixed-pitch rotors turn 10 % slower at 9 m/s (translational lift), so the physics "
-    "profile power falls and physics/grid is 0.89; at 18 m/s the tilted disc's inflow makes "
+    "profile power falls and physics/grid is 0.90; at 18 m/s the tilted disc's inflow makes "
     "them turn 13 % faster, 1.10. The grid's model (Zeng et al.) keeps the hover rotor speed; "
     "test_the_gap_is_the_rotor_speed_the_grid_model_holds_fixed shows that is the whole gap"
 )
