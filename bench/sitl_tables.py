@@ -62,13 +62,19 @@ def job(name: str, seed: int, **over: Any) -> Job:
     return (name, seed, tuple(sorted((k.replace("__", "."), v) for k, v in over.items())))
 
 
-def _turn_rates(log: Any, tick_s: float) -> tuple[list[float], list[float]]:
-    """|commanded| and |flown| ground-track rate (deg/s) per tick of flying drones > 1 m/s."""
+def _turn_rates(log: Any, sent: list[Any], tick_s: float) -> tuple[list[float], list[float]]:
+    """|commanded| (the engine's heading) and |flown| ground-track rate (deg/s) per tick.
+
+    Samples: drones flying faster than 1 m/s (true and commanded, at both ticks) after 2 s,
+    the track error's samples. ``sent[k]`` is the command sent at the tick of ``log.t[k]``.
+    """
     flown = np.arctan2(log.vel[..., 1], log.vel[..., 0])
     speed = np.hypot(log.vel[..., 0], log.vel[..., 1])
     ok = log.alive & (speed > 1.0) & (log.cmd_speed > 1.0) & (log.t[:, None] >= 2.0)
     ok = ok[1:] & ok[:-1]
-    cmd = np.abs(wrap_angle(np.diff(log.cmd_track, axis=0)))[ok]
+    eng = np.asarray(sent)
+    n = min(len(eng) - 1, len(ok))
+    cmd = np.abs(wrap_angle(np.diff(eng, axis=0)))[:n][ok[:n]]
     fly = np.abs(wrap_angle(np.diff(flown, axis=0)))[ok]
     return (np.degrees(cmd) / tick_s).tolist(), (np.degrees(fly) / tick_s).tolist()
 
@@ -83,9 +89,19 @@ def fly(j: Job) -> Figures:
     plants: list[Any] = []
     base = load_plant_factory(scn.mission.plant)
 
+    sent: list[Any] = []
+
     def factory(spec: Any) -> Any:
-        plants.append(base(spec))
-        return plants[-1]
+        plant = base(spec)
+        step = plant.step
+
+        def recorded(commands: Any, dt_s: float) -> Any:
+            sent.append(np.array(commands.heading_rad, float))
+            return step(commands, dt_s)
+
+        plant.step = recorded  # the engine's headings, before the uplink and the guards
+        plants.append(plant)
+        return plant
 
     r = run_mission(scn, plant_factory=factory)
     out: Figures = {"coverage": float(r.coverage), "redundancy": float(r.redundancy)}
@@ -96,7 +112,8 @@ def fly(j: Job) -> Figures:
         if e.kind == "crash"
     ]
     if scn.mission.plant is PlantKind.PHYSICS and hasattr(plants[0], "tick_log"):
-        out["turn_cmd"], out["turn_fly"] = _turn_rates(plants[0].tick_log(), scn.mission.tick_s)
+        turns = _turn_rates(plants[0].tick_log(), sent, scn.mission.tick_s)
+        out["turn_cmd"], out["turn_fly"] = turns
     return out
 
 
@@ -134,27 +151,38 @@ def _gnss_job(sigma: float, variant: str, seed: int) -> Job:
     return job("sitl_wind", seed, **over)
 
 
+GNSS_SEEDS = range(10)  #: 3 seeds (0-2) until 2026-12-17
+
+
 def _jobs_gnss_spread() -> list[Job]:
-    return [_gnss_job(s, v, k) for v in GNSS_VARIANTS for s in (0.0, 6.0) for k in range(3)]
+    return [_gnss_job(s, v, k) for v in GNSS_VARIANTS for s in (0.0, 6.0) for k in GNSS_SEEDS]
 
 
 def _rows_gnss_spread(res: dict[Job, Figures]) -> list[str]:
     out = [
         "| σ (m) | variant | true cov. | claimed cov. | closest approach (m) "
-        "| neighbour-guard steps | geofence steps |",
-        "|---|---|---|---|---|---|---|",
+        "| neighbour-guard steps | geofence steps | true cov. at seeds 0-2 |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    rise = []
     for v in GNSS_VARIANTS:
+        tc = {}
         for s in (0.0, 6.0):
-            f = [res[_gnss_job(s, v, k)] for k in range(3)]
+            f = [res[_gnss_job(s, v, k)] for k in GNSS_SEEDS]
             mean = {k: np.mean([x[k] for x in f]) for k in f[0] if not isinstance(f[0][k], list)}
-            per_seed = "/".join(f"{x['true_coverage'] * 100:.1f}" for x in f)
+            tc[s] = np.array([x["true_coverage"] for x in f]) * 100
+            first = "/".join(f"{x:.1f}" for x in tc[s][:3])
             out.append(
-                f"| {s:g} | {v} | {mean['true_coverage'] * 100:.1f} % ({per_seed}) "
-                f"| {mean['coverage'] * 100:.1f} % | {mean['min_separation_m']:.1f} "
-                f"| {mean['neighbour_guard_steps']:.0f} | {mean['geofence_steps']:.0f} |"
+                f"| {s:g} | {v} | {ms(tc[s], 1, ' %')} | {mean['coverage'] * 100:.1f} % "
+                f"| {mean['min_separation_m']:.1f} | {mean['neighbour_guard_steps']:.0f} "
+                f"| {mean['geofence_steps']:.0f} | {first} % |"
             )
-    return out
+        d = tc[6.0] - tc[0.0]  # the same seed's draw (territory, launch) at both σ
+        se = d.std(ddof=1) / np.sqrt(d.size)
+        rise.append(
+            f"{v}: {d.mean():+.1f} ± {se:.1f} pp (higher in {int((d > 0).sum())} of {d.size})"
+        )
+    return [*out, "", "rise σ 6 − 0 m, mean ± s.e. over seeds: " + "; ".join(rise)]
 
 
 def _jobs_turn_rate() -> list[Job]:
@@ -162,14 +190,14 @@ def _jobs_turn_rate() -> list[Job]:
 
 
 def _rows_turn_rate(res: dict[Job, Figures]) -> list[str]:
-    out = ["| scenario (seeds 0-19) | turn rate commanded p50/p90/max | flown p50/p90/max "
+    out = ["| scenario (seeds 0-19) | turn rate commanded p50/p90/p99/max | flown p50/p90/p99/max "
            "| track error, all samples (RMS, per mission) | steady flight |",
            "|---|---|---|---|---|"]  # fmt: skip
     for name in SITL:
         f = [res[j] for j in seeds_of(name, 20)]
         cmd = np.concatenate([x["turn_cmd"] for x in f])
         fl = np.concatenate([x["turn_fly"] for x in f])
-        pct = lambda a: "/".join(f"{q:.0f}" for q in (*np.percentile(a, [50, 90]), a.max()))
+        pct = lambda a: "/".join(f"{q:.0f}" for q in (*np.percentile(a, [50, 90, 99]), a.max()))
         alls = [x["track_error_all_deg"] for x in f]
         steady = [x["track_error_deg"] for x in f]
         out.append(
@@ -224,8 +252,9 @@ def _rows_geofence(res: dict[Job, Figures]) -> list[str]:
         on = [res[j] for j in _fence_jobs(name, n, over, True)]
         cell = []
         for f in (off, on):
-            out_m = [x["max_outside_m"] for x in f if x["max_outside_m"] > 1.0]
-            cell.append((len(out_m), f"{rng(out_m, 1)} m" if out_m else "0"))
+            out_m = {k: x["max_outside_m"] for k, x in enumerate(f) if x["max_outside_m"] > 1.0}
+            who = ", ".join(f"{k}: {v:.1f}" for k, v in out_m.items())
+            cell.append((len(out_m), f"{max(out_m.values()):.1f} m (seed {who})" if out_m else "0"))
         steps = [x["geofence_steps"] for x in on]
         tc = [np.mean([x["true_coverage"] for x in f]) for f in (off, on)]
         crash = [sum(len(x["crash"]) for x in f) for f in (off, on)]
