@@ -8,9 +8,9 @@ twice), in a process pool, and every table is printed as Markdown rows.
 Tables (sections of docs/sitl.md):
 
 * ``gnss_spread``: "Why GNSS noise raises true coverage": sitl_wind, link latency 0.1 s,
-  seeds 0-2, gnss.sigma_m 0 and 6 m, as flown / neighbour guard off / geofence off.
-* ``turn_rate``: "What the physics changes", turn rate: commanded (the ground track flown
-  after the guards) against flown turn rate per 0.1-s tick, sitl_calm seeds 0-19; RMS track
+  seeds 0-39, gnss.sigma_m 0 and 6 m, as flown / neighbour guard off / geofence off.
+* ``turn_rate``: "What the physics changes", turn rate: commanded (the engine's heading,
+  before the uplink and the guards) against flown turn rate per 0.1-s tick; RMS track
   error over all samples and in steady flight, sitl_calm and sitl_wind seeds 0-19.
 * ``obstacle_guard``: obstacle hits with the guard off (sitl_calm, sitl_wind, seeds 0-4)
   and with it on (every guarded mission of ``geofence``).
@@ -18,6 +18,7 @@ Tables (sections of docs/sitl.md):
   dense_obstacles on the physics plant seeds 0-5 (60 s).
 * ``truth``: claimed / true / falsely claimed / redundancy, sitl_calm and sitl_wind seeds
   0-19, and the same seeds on the grid plant.
+* ``links``: link loss, longest uplink gap, redirect windows missed, sitl_wind seeds 0-4.
 * ``telemetry``: reporting ticks and reported - true position, sitl_wind seeds 0-19.
 * ``neighbour``: neighbour guard off -> on, sitl_calm and sitl_wind seeds 0-29.
 * ``collisions``: drone-drone collisions in the default missions of ``neighbour``.
@@ -29,6 +30,8 @@ Usage::
 
     python bench/sitl_tables.py                      # every table, 2 workers
     python bench/sitl_tables.py --table geofence truth --jobs 1
+    python bench/sitl_tables.py --json runs/tables.json   # keep every mission's figures
+    python bench/sitl_tables.py --from-json runs/tables.json --table links   # re-print only
 """
 
 from __future__ import annotations
@@ -43,8 +46,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 from chaoswarm.core.angles import wrap_angle
+from chaoswarm.core.files import write_text_atomic
 from chaoswarm.mission.loop import load_plant_factory, run_mission
 from chaoswarm.mission.scenario import PlantKind, load_scenario
 
@@ -151,7 +156,7 @@ def _gnss_job(sigma: float, variant: str, seed: int) -> Job:
     return job("sitl_wind", seed, **over)
 
 
-GNSS_SEEDS = range(10)  #: 3 seeds (0-2) until 2026-12-17
+GNSS_SEEDS = range(40)  #: 3 seeds (0-2) until 2026-12-17
 
 
 def _jobs_gnss_spread() -> list[Job]:
@@ -164,7 +169,7 @@ def _rows_gnss_spread(res: dict[Job, Figures]) -> list[str]:
         "| neighbour-guard steps | geofence steps | true cov. at seeds 0-2 |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    rise = []
+    rise, per_seed = [], {}
     for v in GNSS_VARIANTS:
         tc = {}
         for s in (0.0, 6.0):
@@ -177,12 +182,29 @@ def _rows_gnss_spread(res: dict[Job, Figures]) -> list[str]:
                 f"| {mean['min_separation_m']:.1f} | {mean['neighbour_guard_steps']:.0f} "
                 f"| {mean['geofence_steps']:.0f} | {first} % |"
             )
-        d = tc[6.0] - tc[0.0]  # the same seed's draw (territory, launch) at both σ
-        se = d.std(ddof=1) / np.sqrt(d.size)
-        rise.append(
-            f"{v}: {d.mean():+.1f} ± {se:.1f} pp (higher in {int((d > 0).sum())} of {d.size})"
-        )
-    return [*out, "", "rise σ 6 − 0 m, mean ± s.e. over seeds: " + "; ".join(rise)]
+        d = per_seed[v] = tc[6.0] - tc[0.0]  # the same seed's draw (territory, launch) at both σ
+        rise.append(f"{v}: {_mean_se(d)} pp (higher in {int((d > 0).sum())} of {d.size}, {_p(d)})")
+    base = per_seed["as flown"]
+    less = [f"{v}: {_mean_se(base - per_seed[v])} pp ({_p(base - per_seed[v])})" for v in RISE_OF]
+    return [
+        *out,
+        "",
+        "rise σ 6 − 0 m, mean ± s.e. over seeds: " + "; ".join(rise),
+        "",
+        "the rise as flown minus the rise with one factor off: " + "; ".join(less),
+    ]
+
+
+RISE_OF = ("neighbour guard off", "geofence off")
+
+
+def _mean_se(d: Any) -> str:
+    return f"{np.mean(d):+.1f} ± {np.std(d, ddof=1) / np.sqrt(len(d)):.1f}"
+
+
+def _p(d: Any) -> str:
+    """Wilcoxon signed-rank p of the paired differences ``d``."""
+    return f"Wilcoxon p = {stats.wilcoxon(d).pvalue:.2g}" if np.any(np.asarray(d) != 0) else "all 0"
 
 
 def _jobs_turn_rate() -> list[Job]:
@@ -306,6 +328,23 @@ def _rows_telemetry(res: dict[Job, Figures]) -> list[str]:
     ]
 
 
+def _jobs_links() -> list[Job]:
+    return seeds_of("sitl_wind", 5)
+
+
+def _rows_links(res: dict[Job, Figures]) -> list[str]:
+    f = [res[j] for j in _jobs_links()]
+    up = [x["uplink_loss_measured"] * 100 for x in f]
+    gap = [x["uplink_max_gap_s"] for x in f]
+    miss = sum(x["redirect_window_miss_rate"] * x["redirect_windows"] for x in f)
+    return [
+        "| run (60 s) | uplink loss (set 5 %) | downlink loss | longest gap | t_r windows missed |",
+        "|---|---|---|---|---|",
+        f"| sitl_wind, seeds 0–4 | {rng(up, 1)} % | {f[0]['downlink_loss_measured'] * 100:.1f} % "
+        f"(seed 0) | {rng(gap, 2)} s | **{miss:.0f}** ({f[0]['redirect_windows']:.0f} per mission) |",
+    ]
+
+
 def _nbr_jobs(name: str, on: bool) -> list[Job]:
     if on:  # the default: the same missions as the other tables' seeds 0-19
         return seeds_of(name, 30)
@@ -372,19 +411,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--table", nargs="+", choices=sorted(TABLES), default=sorted(TABLES))
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--json", type=Path, help="also write every mission's figures here")
+    ap.add_argument("--from-json", type=Path, help="print the tables from a --json file, no flight")
     args = ap.parse_args(argv)
     jobs = sorted({j for t in args.table for j in TABLES[t][0]()}, key=repr)
-    t0 = time.perf_counter()
-    print(f"{len(jobs)} missions of {DURATION_S:g} s, {args.jobs} workers", file=sys.stderr)
-    with ProcessPoolExecutor(args.jobs) as pool:
-        res = dict(zip(jobs, pool.map(fly, jobs, chunksize=1), strict=True))
-    print(f"flown in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    if args.from_json:
+        saved = json.loads(args.from_json.read_text())
+        res = {
+            (r.pop("scenario"), r.pop("seed"), tuple(sorted(r.pop("over").items()))): r
+            for r in saved
+        }
+    else:
+        t0 = time.perf_counter()
+        print(f"{len(jobs)} missions of {DURATION_S:g} s, {args.jobs} workers", file=sys.stderr)
+        with ProcessPoolExecutor(args.jobs) as pool:
+            res = dict(zip(jobs, pool.map(fly, jobs, chunksize=1), strict=True))
+        print(f"flown in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     for t in args.table:
         print(f"\n### {t}\n")
         print("\n".join(TABLES[t][1](res)))
     if args.json:
         rows = [{"scenario": j[0], "seed": j[1], "over": dict(j[2]), **res[j]} for j in jobs]
-        args.json.write_text(json.dumps(rows, default=float))
+        write_text_atomic(args.json, json.dumps(rows, default=float), overwrite=True)
     return 0
 
 
