@@ -4,6 +4,9 @@ Not a speed benchmark. scenarios/sitl_wind.toml (adaptive, link latency 0.1 s), 
 60 s, at gnss.sigma_m 0 and 6 m, as flown, with the neighbour guard off and with the
 geofence off; prints the mean true and claimed coverage, closest approach and guard steps.
 
+The table of docs/sitl.md is now regenerated with 40 seeds by
+``python bench/sitl_tables.py --table gnss_spread``; this script keeps the 3-seed original.
+
 Usage::
 
     python bench/gnss_spread.py
