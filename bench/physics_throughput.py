@@ -114,6 +114,7 @@ def full_stack(
     aero_every: int | None,
     seed: int,
     nav: str = "plant",
+    substeps: int = DEFAULT_SUBSTEPS,
 ) -> dict[str, Any]:
     """Run the full stack for ``seconds`` of simulated time; return timings."""
     (ap_every,) = check_rates(PHYSICS_HZ, AUTOPILOT_HZ)
@@ -138,7 +139,7 @@ def full_stack(
     n_ticks = n_steps // ap_every
     stamps: list[tuple[float, ...]] = []  # perf_counter at each boundary, per tick
     saturated: list[np.ndarray] = []  # per tick, counted after the timed loop
-    with World(PHYSICS_HZ) as world:
+    with World(PHYSICS_HZ, substeps=substeps) as world:
         swarm = MultirotorSwarm(
             world,
             [af] * n,
@@ -224,11 +225,13 @@ def full_stack(
     }
 
 
-def bare_pybullet(n: int, model: str, seconds: float) -> dict[str, Any]:
+def bare_pybullet(
+    n: int, model: str, seconds: float, substeps: int = DEFAULT_SUBSTEPS
+) -> dict[str, Any]:
     """The same bodies, one applyExternalForce + one applyExternalTorque per body per step."""
     af = load_airframe(model)
     n_steps = round(seconds * PHYSICS_HZ)
-    with World(PHYSICS_HZ) as world:
+    with World(PHYSICS_HZ, substeps=substeps) as world:
         cid = world.cid
         ids = []
         for xyz in _start_positions(n):
@@ -264,6 +267,7 @@ def run(
     seed: int = 0,
     repeat: int = 7,
     nav: str = "plant",
+    substeps: int = DEFAULT_SUBSTEPS,
 ) -> dict[str, Any]:
     """Both measurements, interleaved ``repeat`` times in alternating order; paired ratios.
 
@@ -277,12 +281,13 @@ def run(
     load_before = os.getloadavg()[0]
     bare_runs, full_runs = [], []
     for k in range(repeat):
+        full_args = (n, model, seconds, wind_model, aero_every, seed, nav, substeps)
         if k % 2 == 0:
-            bare_runs.append(bare_pybullet(n, model, seconds))
-            full_runs.append(full_stack(n, model, seconds, wind_model, aero_every, seed, nav))
+            bare_runs.append(bare_pybullet(n, model, seconds, substeps))
+            full_runs.append(full_stack(*full_args))
         else:
-            full_runs.append(full_stack(n, model, seconds, wind_model, aero_every, seed, nav))
-            bare_runs.append(bare_pybullet(n, model, seconds))
+            full_runs.append(full_stack(*full_args))
+            bare_runs.append(bare_pybullet(n, model, seconds, substeps))
     paired = np.array(
         [
             (f["steps"] / f["wall_s"]) / (b["steps"] / b["wall_s"])
@@ -312,7 +317,7 @@ def run(
         "bare_rtf": bare["steps"] / PHYSICS_HZ / bare["wall_s"],
         "model": model,
         "physics_hz": PHYSICS_HZ,
-        "substeps": DEFAULT_SUBSTEPS,
+        "substeps": substeps,
         "autopilot_hz": AUTOPILOT_HZ,
         "aero_every": PHYSICS_HZ // AUTOPILOT_HZ if aero_every is None else aero_every,
         "wind": wind_model,
@@ -360,6 +365,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--repeat", type=int, default=7, help="paired (bare, full) repeats; the median ratio"
     )
+    ap.add_argument(
+        "--substeps",
+        type=int,
+        default=DEFAULT_SUBSTEPS,
+        help=f"PyBullet integrator sub-steps, both sides (default {DEFAULT_SUBSTEPS})",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON line only")
     args = ap.parse_args(argv)
     if args.drones < 1 or args.seconds <= 0 or args.repeat < 1:
@@ -373,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
         args.seed,
         args.repeat,
         args.nav,
+        args.substeps,
     )
     if args.json:
         print(json.dumps(out))
