@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from chaoswarm.algorithm.modes import Mode
-from chaoswarm.algorithm.rules import load_rules
+from chaoswarm.algorithm.rules import default_rules, load_rules
 from chaoswarm.evaluation.executor import Execution
 from chaoswarm.evaluation.tune import judge_rules
 from chaoswarm.mission.scenario import PlantKind, load_scenario
@@ -22,7 +22,7 @@ if __name__ == "__main__":
     maps = [load_scenario(f) for f in sorted(glob.glob("maps/map*.toml"))[6:26]]
     res = judge_rules(
         maps,
-        {"best": best},
+        {"default": default_rules(), "best": best},
         Path("physics"),
         trials=k,
         mode=Mode.ADAPTIVE,
