@@ -19,7 +19,9 @@ Model, per drone and rotor i (k rotors, ω_i rotor speed in rad/s):
 
 - motor lag  ω_{k+1} = ω_c + (ω_k − ω_c) e^{−dt/τ}      (exact for a first-order lag under a
   zero-order-held command ω_c, clipped to [ω_min, ω_max]);
-- thrust     T_i = k_f ω_i² · g_e,i    along body +z; g_e,i the ground-effect factor (or 1);
+- thrust     T_i = (k0 ω_i² (1 + 3/2 μ_i²) − k_λ ω_i (u_z + v_i)) · g_e,i along body +z,
+  blade element with the rotor's momentum-theory inflow (:func:`rotor_thrust`; k0 so that
+  the static thrust is k_f ω_i², :func:`rotor_inflow_coeffs`); g_e,i the ground effect (or 1);
 - torque     τ = Σ r_i × (0, 0, T_i) + Σ (0, 0, −s_i k_m ω_i²)   (s_i = +1 CCW from above);
 - drag       F_w = −c_xy |v_a,h| v_a,h − c_z |v_a,z| v_a,z,  v_a = v − w (airspeed, world);
 - rotor drag F_b,xy = −k_h (Σ ω_i) u_xy  (H-force, u = Rᵀ v_a the body-frame airspeed);
@@ -31,7 +33,8 @@ Model, per drone and rotor i (k rotors, ω_i rotor speed in rad/s):
 
 The state-dependent terms (drag, ground effect) and the divergence checks use a state read
 every ``aero_every`` physics steps (1 = every step, exact) and are held in the body frame in
-between; the rotor terms, power and contacts are updated on every step. Reading state is
+between, and so is each rotor's inflow u_z + v_i (solved at the refresh); the rotor speeds,
+thrust, power and contacts are updated on every step. Reading state is
 the dominant per-drone cost in PyBullet (two calls per body), hence the option.
 
 A drone leaves the flight ("out") on a crash, a divergence, an empty battery or
