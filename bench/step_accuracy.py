@@ -24,8 +24,8 @@ import sys
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, load_airframe
-from sim3d.multirotor import BLADE_LIFT_SLOPE_PER_RAD, MultirotorSwarm
+from chaoswarm.core.airframes import load_airframe
+from sim3d.multirotor import MultirotorSwarm, rotor_inflow_coeffs
 from sim3d.world import World
 
 
@@ -54,11 +54,7 @@ def roll_step(
 def axial_thrust_n(model: str, w_radps: float, vc_mps: float) -> float:
     """One rotor's thrust at speed ω in axial climb V_c >= 0: with s = V_c + v_i,
     2ρA (s − V_c) s = k0 ω² − k_λ ω s (docs/physics.md), solved for s by hand."""
-    af = load_airframe(model)
-    r, rho = af.rotor_radius_m, AIR_DENSITY_KGPM3
-    a2 = 2.0 * rho * math.pi * r * r
-    kl = rho * math.pi * r**3 * af.blade_solidity * BLADE_LIFT_SLOPE_PER_RAD / 4.0
-    k0 = af.kf_n_per_radps2 + kl * math.sqrt(af.kf_n_per_radps2 / a2)
+    k0, kl, a2 = rotor_inflow_coeffs(load_airframe(model))
     b = kl * w_radps - a2 * vc_mps
     s = (-b + math.sqrt(b * b + 4.0 * a2 * k0 * w_radps**2)) / (2.0 * a2)
     return k0 * w_radps**2 - kl * w_radps * s

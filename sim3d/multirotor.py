@@ -71,6 +71,7 @@ __all__ = [
     "MultirotorSwarm",
     "OutReason",
     "SwarmState",
+    "edgewise_thrust_n",
     "ground_effect_factor",
     "heave_damping_n_per_mps",
     "induced_velocity_ratio",
@@ -318,6 +319,13 @@ def _rt_times(
     return b0, b1, b2
 
 
+@njit(cache=True, inline="always")
+def edgewise_thrust_n(k0: float, w: float, mu_w2: float) -> float:  # pragma: no cover
+    """The edgewise-flow part of the thrust, k0 ω² · 3/2 μ² = 3/2 k0 u_xy²/R², N, with
+    ``mu_w2`` = (μ ω)² = u_xy²/R² (1/s²) and μ capped at 1/2 (the expansion's range)."""
+    return 1.5 * k0 * min(mu_w2, 0.25 * w * w)
+
+
 @njit(cache=True)
 def _induced_mps(t: float, uxy: float, uz: float, two_rho_a: float) -> float:  # pragma: no cover
     """Momentum-theory induced velocity (m/s) of a rotor of thrust ``t`` (N) in the airspeed
@@ -422,7 +430,7 @@ def _inflow_kernel(
             wr = w[i, r]
             wsum += wr
             kw2 = k0[i, r] * wr * wr
-            tc = 1.5 * k0[i, r] * min(uxy2 * inv_r2, 0.25 * wr * wr)
+            tc = edgewise_thrust_n(k0[i, r], wr, uxy2 * inv_r2)
             vi = 0.0
             if kw2 > 0.0:
                 _t, vi = rotor_thrust(kw2 + tc, kl[i, r] * wr, uxy, uz, two_rho_a[i], v_prev[i, r])
@@ -642,7 +650,7 @@ class _Rotors:
     def __init__(self, afs: Sequence[Airframe], k: int, dt: float) -> None:
         n = len(afs)
         self.mask = np.zeros((n, k), dtype=bool)
-        kf, km, spin = np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k))
+        km, spin = np.zeros((n, k)), np.zeros((n, k))
         self.rpos = np.zeros((n, k, 3))
         self.wmin, self.wmax = np.zeros((n, k)), np.zeros((n, k))
         self.lag = np.zeros((n, 1))  # e^{−dt/τ}
@@ -655,7 +663,6 @@ class _Rotors:
         for i, af in enumerate(afs):
             m = af.n_rotors
             self.mask[i, :m] = True
-            kf[i, :m] = af.kf_n_per_radps2
             km[i, :m] = af.km_nm_per_radps2
             spin[i, :m] = np.asarray(af.rotor_spin, dtype=np.float64)
             self.rpos[i, :m] = np.asarray(af.rotor_pos_m, dtype=np.float64)
@@ -690,7 +697,6 @@ class _Rotors:
         self.thrust_dir[:, :, 2] = self.mask
         self.thrust_dir[:, :, 3] = self.rpos[:, :, 1]
         self.thrust_dir[:, :, 4] = -self.rpos[:, :, 0]
-        self.thrust_dir[~self.mask] = 0.0
         self.dir_ge = self.thrust_dir.copy()  # times the ground-effect factor
         self.wrench_react = np.zeros((n, k, 6))
         self.wrench_react[:, :, 5] = -spin * km
@@ -1229,7 +1235,7 @@ class MultirotorSwarm:
             r.ground_effect(s.pos[:, 2:3], s.rot)
         r.inflow(s, wind, self._w)
         # A NaN wind must not reach PyBullet: the held force is cleaned first.
-        if flags == 2 or not np.isfinite(r.held6).all():
+        if flags == 2:  # (held6 is the drag plus finite rotor terms: finite with it)
             np.nan_to_num(r.pabcd, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             np.nan_to_num(r.wrench_per_w, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             bad = np.flatnonzero(~np.isfinite(r.held6).all(axis=1) & alive)

@@ -21,7 +21,7 @@ from scipy.optimize import fsolve
 from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, Airframe
 from chaoswarm.core.errors import ScenarioError
 
-from .multirotor import rotor_inflow_coeffs, rotor_thrust
+from .multirotor import edgewise_thrust_n, rotor_inflow_coeffs, rotor_thrust
 
 __all__ = ["LevelTrim", "level_trim"]
 
@@ -51,7 +51,7 @@ def level_trim(af: Airframe, speed_mps: float) -> LevelTrim:
 
     def rotor(w: float, th: float) -> tuple[float, float, float, float]:
         ux, uz = v * math.cos(th), v * math.sin(th)
-        base = k0 * w * w * (1.0 + 1.5 * min((ux / (w * r)) ** 2, 0.25))
+        base = k0 * w * w + edgewise_thrust_n(k0, w, (ux / r) ** 2)
         t, vi = rotor_thrust(base, kl * w, ux, uz, two_rho_a, 0.0)
         return t, vi, ux, uz
 
