@@ -30,7 +30,7 @@ from chaoswarm.core.geometry import Obstacles
 from sim3d.commands import airframe_command, flight_test_command
 from sim3d.flight_test import FlightTestResult, designed_gains, flight_test, step_metrics
 from sim3d.multirotor import MultirotorSwarm, OutReason
-from sim3d.trim import level_trim
+from chaoswarm.core.rotor import level_trim
 from sim3d.vehicle_adapter import vehicle_params
 from sim3d.world import World
 

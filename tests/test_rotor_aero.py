@@ -10,10 +10,10 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from chaoswarm.core import rotor as law
 from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, G_MPS2, load_airframe
+from chaoswarm.core.rotor import BLADE_LIFT_SLOPE_PER_RAD, VRS_FIT
 from sim3d.multirotor import (
-    BLADE_LIFT_SLOPE_PER_RAD,
-    VRS_FIT,
     MultirotorSwarm,
     induced_velocity_ratio,
     rotor_thrust,
@@ -284,3 +284,21 @@ def test_the_integrator_is_deterministic_per_substeps_and_two_differ_from_one() 
             runs.append(np.concatenate([a[0] for a in s.state()]))
     np.testing.assert_array_equal(runs[0], runs[1])
     assert not np.array_equal(runs[0], runs[2])  # two sub-steps integrate differently
+
+
+def test_the_compiled_laws_are_the_plain_python_laws() -> None:
+    """sim3d compiles chaoswarm.core.rotor's own source: same values on both plants."""
+    import sim3d.multirotor as m
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        base, klw = rng.uniform(0.05, 30.0), rng.uniform(0.0, 0.5)
+        uxy, uz = rng.uniform(0.0, 20.0), rng.uniform(-15.0, 10.0)
+        a2, v0 = rng.uniform(0.01, 2.0), rng.choice([0.0, rng.uniform(0.1, 8.0)])
+        assert m.rotor_thrust(base, klw, uxy, uz, a2, v0) == law.rotor_thrust(
+            base, klw, uxy, uz, a2, v0
+        )
+        a, c = rng.uniform(0.0, 5.0), rng.uniform(-4.0, 3.0)
+        assert m.induced_velocity_ratio(a, c) == law.induced_velocity_ratio(a, c)
+    assert m.edgewise_thrust_n(0.02, 300.0, 5e4) == law.edgewise_thrust_n(0.02, 300.0, 5e4)
+    assert m.rotor_thrust is not law.rotor_thrust  # compiled, not the interpreter's
