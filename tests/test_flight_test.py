@@ -27,10 +27,10 @@ from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, EstimatedS
 from chaoswarm.core.airframes import G_MPS2, available_airframes, load_airframe
 from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.geometry import Obstacles
+from chaoswarm.core.rotor import level_trim
 from sim3d.commands import airframe_command, flight_test_command
 from sim3d.flight_test import FlightTestResult, designed_gains, flight_test, step_metrics
 from sim3d.multirotor import MultirotorSwarm, OutReason
-from chaoswarm.core.rotor import level_trim
 from sim3d.vehicle_adapter import vehicle_params
 from sim3d.world import World
 

@@ -11,9 +11,9 @@ import pytest
 
 from chaoswarm.core.airframes import available_airframes, load_airframe
 from chaoswarm.core.errors import ScenarioError
+from chaoswarm.core.rotor import level_trim
 from chaoswarm.plants.energy import PowerModel
 from sim3d.power_curve import power_curve
-from chaoswarm.core.rotor import level_trim
 
 MODELS = available_airframes()
 
