@@ -115,6 +115,7 @@ def test_broadcast_over_drones() -> None:
         col("u_tip_mps"),
         col("v0_mps"),
         col("parasite_coeff_w_per_mps3"),
+        np.array([float(m.rotor_speed_ratio_at(5.0)) for m in ms]),
     )
     np.testing.assert_allclose(p, [float(m.shaft_power_w(5.0)) for m in ms], rtol=1e-14)
 
@@ -126,8 +127,8 @@ def test_power_positive_finite_and_symmetric(v: float) -> None:
     p = float(m.power_w(v))
     assert math.isfinite(p) and p > 0.0
     assert float(m.power_w(-v)) == p
-    # Induced term never negative nor above hover induced power.
-    assert float(m.shaft_power_w(v)) >= m.p0_w
+    # Induced term never negative: the profile power at the flown rotor speed is a floor.
+    assert float(m.shaft_power_w(v)) >= m.p0_w * float(m.rotor_speed_ratio_at(v)) ** 3
 
 
 def test_high_speed_no_cancellation() -> None:
@@ -143,3 +144,61 @@ def test_to_json_round_trip_fields() -> None:
     j = m.to_json()
     assert j["name"] == "x500"
     assert j["hover_power_w"] == pytest.approx(m.hover_power_w)
+
+
+# -- the rotor-speed schedule of a fixed-pitch multirotor --------------------------------
+def test_profile_term_at_a_rotor_speed_is_zengs_p0_at_that_speed_by_hand() -> None:
+    # Zeng's P0 = (δ/8) ρ s A Ω³ R³ and U_tip = Ω R, with Ω = r Ω_h: P0 r³ (1 + 3 V²/(r U)²).
+    p0, u_tip, r, v = 80.0, 120.0, 0.9, 10.0
+    expected = p0 * r**3 * (1.0 + 3.0 * v**2 / (r * u_tip) ** 2)
+    got = shaft_power_w(v, p0, 0.0, u_tip, 4.0, 0.0, r)
+    assert float(got) == pytest.approx(expected, rel=1e-14)
+    # r = 1 is Zeng's eq. (12) exactly, bit for bit
+    assert float(shaft_power_w(v, p0, 50.0, u_tip, 4.0, 0.01, 1.0)) == float(
+        shaft_power_w(v, p0, 50.0, u_tip, 4.0, 0.01)
+    )
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_schedule_is_the_level_trim_between_its_nodes(name: str) -> None:
+    from chaoswarm.core.rotor import level_trim
+
+    af = load_airframe(name)
+    m = PowerModel.from_airframe(af)
+    assert m.rotor_speed_ratio[0] == pytest.approx(1.0, abs=1e-9)  # hover: Ω_h
+    assert len(m.rotor_speed_ratio) == math.ceil(af.max_speed_mps / 0.5) + 1
+    for v in np.linspace(0.1, af.max_speed_mps - 0.1, 13):
+        trimmed = level_trim(af, float(v)).rotor_speed_radps / af.hover_rotor_speed_radps
+        assert float(m.rotor_speed_ratio_at(v)) == pytest.approx(trimmed, abs=1e-3)
+    # held beyond the top speed, as np.interp
+    top = m.rotor_speed_ratio[-1]
+    assert float(m.rotor_speed_ratio_at(3.0 * af.max_speed_mps)) == top
+    assert float(m.rotor_speed_ratio_at(-1.0)) == float(m.rotor_speed_ratio_at(1.0))
+
+
+def test_fixed_pitch_rotor_slows_in_cruise_so_the_model_draws_less_than_zeng() -> None:
+    af = load_airframe("matrice300")
+    trimmed = PowerModel.from_airframe(af)
+    zeng = PowerModel.from_airframe(af, rotor_speed="hover")
+    assert zeng.rotor_speed_ratio == (1.0,)
+    assert trimmed.hover_power_w == zeng.hover_power_w
+    v = 9.0  # translational lift: r < 1, so the profile power falls by r³
+    r = float(trimmed.rotor_speed_ratio_at(v))
+    assert 0.85 < r < 0.95
+    d_profile = trimmed.p0_w * (
+        (1 + 3 * v**2 / trimmed.u_tip_mps**2) - r * (r * r + 3 * v**2 / trimmed.u_tip_mps**2)
+    )
+    drop = float(zeng.shaft_power_w(v) - trimmed.shaft_power_w(v))
+    assert drop == pytest.approx(d_profile, rel=1e-12)
+    with pytest.raises(ValueError, match="rotor_speed"):
+        PowerModel.from_airframe(af, rotor_speed="governed")
+
+
+def test_fleet_power_pads_each_schedule_with_its_last_entry() -> None:
+    from chaoswarm.plants.energy import FleetPower
+
+    ms = [PowerModel.from_airframe(load_airframe(n)) for n in NAMES]  # 47, 25 and 7 nodes
+    fleet = FleetPower(ms, np.array([23.0, 12.0, 3.0]))
+    v = np.array([[0.0, 0.0, 0.0], [9.3, 9.3, 9.3], [30.0, 30.0, 30.0]])
+    want = np.array([[float(m.power_w(x)) for m, x in zip(ms, row, strict=True)] for row in v])
+    np.testing.assert_allclose(fleet.electric_power_w(v), want, rtol=1e-14)

@@ -38,24 +38,7 @@ def curves() -> dict:
     return out
 
 
-_MATRICE_GAP = (
-    "issue #12's 10 % criterion, not met for the Matrice since thrust depends on the inflow: "
-    "its fixed-pitch rotors turn 10 % slower at 9 m/s (translational lift), so the physics "
-    "profile power falls and physics/grid is 0.90; at 18 m/s the tilted disc's inflow makes "
-    "them turn 13 % faster, 1.10. The grid's model (Zeng et al.) keeps the hover rotor speed; "
-    "test_the_gap_is_the_rotor_speed_the_grid_model_holds_fixed shows that is the whole gap"
-)
-
-
-@pytest.mark.parametrize(
-    "model",
-    [
-        pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=_MATRICE_GAP))
-        if m == "matrice300"
-        else m
-        for m in MODELS
-    ],
-)
+@pytest.mark.parametrize("model", MODELS)
 def test_physics_and_grid_power_agree_within_10_percent_from_hover_to_0_8_top_speed(
     curves: dict, model: str
 ) -> None:
@@ -70,7 +53,7 @@ def test_physics_and_grid_power_agree_within_10_percent_from_hover_to_0_8_top_sp
 
 @pytest.mark.parametrize("model", MODELS)
 def test_flown_power_is_the_algebraic_level_trim_of_the_same_laws(curves: dict, model: str) -> None:
-    """The cascade in PyBullet settles where sim3d.trim's force balance puts it."""
+    """The cascade in PyBullet settles where level_trim's force balance puts it."""
     af = load_airframe(model)
     c = curves[model]
     trim = [level_trim(af, v).power_w for v in c.flown_mps]
@@ -78,18 +61,19 @@ def test_flown_power_is_the_algebraic_level_trim_of_the_same_laws(curves: dict, 
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_the_gap_is_the_rotor_speed_the_grid_model_holds_fixed(curves: dict, model: str) -> None:
-    """The grid's profile term P0 (1 + 3 V²/U²) re-evaluated at the trimmed rotor speed
-    (P0 ∝ ω³, U = ω R) brings the grid model to the physics within 4 %."""
+def test_the_rotor_speed_schedule_is_what_closes_the_gap_to_zeng(curves: dict, model: str) -> None:
+    """Zeng et al.'s constant rotor speed misses the physics by up to ~10 % (the Matrice's
+    fixed-pitch rotors turn 10 % slower at 9 m/s, 13 % faster at 18 m/s); the grid model's
+    trimmed schedule brings it within 3 % at every flown speed."""
     af = load_airframe(model)
-    pm = PowerModel.from_airframe(af)
-    c = curves[model]
-    for v, phys in zip(c.speeds_mps, c.physics_w, strict=True):
-        x = level_trim(af, v).rotor_speed_radps / af.hover_rotor_speed_radps
-        held = pm.p0_w * (1.0 + 3.0 * v * v / pm.u_tip_mps**2)
-        flown = pm.p0_w * x**3 * (1.0 + 3.0 * v * v / (x * pm.u_tip_mps) ** 2)
-        grid_at_w = float(pm.power_w(v)) + (flown - held) / pm.efficiency
-        assert phys == pytest.approx(grid_at_w, rel=0.04), v
+    zeng = PowerModel.from_airframe(af, rotor_speed="hover").power_w(
+        np.asarray(curves[model].speeds_mps)
+    )
+    phys, grid = np.array(curves[model].physics_w), _model_w(curves[model])
+    np.testing.assert_allclose(phys, grid, rtol=0.03)
+    if model == "matrice300":
+        assert np.max(np.abs(phys / zeng - 1.0)) > 0.08
+    assert np.max(np.abs(phys / grid - 1.0)) < np.max(np.abs(phys / zeng - 1.0))
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -350,7 +350,8 @@ def test_plant_power_equals_the_energy_module_and_the_bound_holds():
     plant = GridPlant(terr, _fleet(2), np.array([[10.0, 50.0], [10.0, 70.0]]), np.zeros(2), 30.0,
                       power_models={"t": pm})  # fmt: skip
     v = np.random.default_rng(2).uniform(0.0, 15.0, (50, 2))
-    ref = shaft_power_w(v, pm.p0_w, pm.pi_w, pm.u_tip_mps, pm.v0_mps, pm.parasite_coeff_w_per_mps3)
+    ref = shaft_power_w(v, pm.p0_w, pm.pi_w, pm.u_tip_mps, pm.v0_mps, pm.parasite_coeff_w_per_mps3,
+                        pm.rotor_speed_ratio_at(v))  # fmt: skip
     np.testing.assert_array_equal(plant._power.electric_power_w(v), ref / pm.efficiency)
     dense = np.linspace(0.0, 15.0, 5001)[:, None] * np.ones(2)
     assert np.all(plant._power.electric_power_w(dense) < plant._power.bound_w)

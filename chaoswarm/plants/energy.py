@@ -2,7 +2,7 @@
 
 Shaft power in straight level flight at airspeed V (m/s)::
 
-    P(V) = P0 (1 + 3 V² / U_tip²)                                   blade profile
+    P(V) = P0 r³ (1 + 3 V² / (r U_tip)²)                            blade profile
          + Pi (sqrt(1 + V⁴ / (4 v0⁴)) − V² / (2 v0²))^½              induced
          + ½ d0 ρ s A V³                                            parasite
 
@@ -15,8 +15,13 @@ Multirotor adaptation (chosen here, see docs/energy.md):
   summed momentum-theory induced power n (W/n)^{3/2} / sqrt(2 ρ π R²) equals
   W^{3/2} / sqrt(2 ρ A), and the summed profile power n (δ/8) ρ s π R² Ω³ R³ is P0 with
   the total A, so the single-rotor formula applies unchanged.
-- Ω is the hover rotor speed from the thrust coefficient, sqrt(W / (n kf)); like Zeng et
-  al. we keep it constant over V.
+- Ω and U_tip are the hover values, Ω_h = sqrt(W / (n kf)). Zeng et al. hold the rotor
+  speed constant (a helicopter's governed rotor); a fixed-pitch multirotor changes its rotor
+  speed with airspeed instead, so the profile term is evaluated at the rotor speed of steady
+  level flight, r(V) = Ω(V) / Ω_h (P0 ∝ Ω³, U_tip ∝ Ω). r(V) is the trim of the same rotor
+  law that the physics plant flies (:func:`chaoswarm.core.rotor.level_trim`), tabulated
+  every :data:`SCHEDULE_STEP_MPS` up to the airframe's top speed and held beyond it.
+  r = 1 gives Zeng's eq. (12) exactly (docs/energy.md).
 - W = m g, the take-off weight.
 
 Electrical power is P / powertrain_efficiency; :meth:`PowerModel.power_w` returns that.
@@ -33,6 +38,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
 from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, Airframe
+from chaoswarm.core.rotor import level_trim
+
+#: Airspeed step of the rotor-speed schedule r(V), m/s (linear interpolation in between; the
+#: schedule's curvature keeps that within 1e-4 of the trim, tests/test_energy.py).
+SCHEDULE_STEP_MPS = 0.5
 
 
 def shaft_power_w(
@@ -42,8 +52,9 @@ def shaft_power_w(
     u_tip_mps: ArrayLike,
     v0_mps: ArrayLike,
     parasite_coeff_w_per_mps3: ArrayLike,
+    rotor_speed_ratio: ArrayLike = 1.0,
 ) -> NDArray[np.float64]:
-    """Zeng et al. eq. (12), broadcasting over all arguments (e.g. one value per drone).
+    """Zeng et al. eq. (12) at rotor speed r Ω_h, broadcasting over all arguments.
 
     Parameters
     ----------
@@ -57,6 +68,8 @@ def shaft_power_w(
         Mean rotor induced velocity in hover, m/s.
     parasite_coeff_w_per_mps3
         ½ d0 ρ s A, W/(m/s)³.
+    rotor_speed_ratio
+        r = Ω / Ω_h (1: Zeng's constant rotor speed); P0 and U_tip are the hover values.
 
     Returns
     -------
@@ -67,8 +80,70 @@ def shaft_power_w(
     x = v**2 / (2.0 * v0**2)
     # sqrt(1 + x²) − x written as 1 / (sqrt(1 + x²) + x): same value, no cancellation at high V.
     induced_ratio = np.sqrt(1.0 / (np.sqrt(1.0 + x * x) + x))
-    profile = np.asarray(p0_w) * (1.0 + 3.0 * v**2 / np.asarray(u_tip_mps) ** 2)
+    r = np.asarray(rotor_speed_ratio, dtype=np.float64)
+    # P0 r³ (1 + 3 V² / (r U_tip)²) = P0 r (r² + 3 V² / U_tip²): no division by r
+    profile = np.asarray(p0_w) * r * (r * r + 3.0 * v**2 / np.asarray(u_tip_mps) ** 2)
     return profile + np.asarray(pi_w) * induced_ratio + np.asarray(parasite_coeff_w_per_mps3) * v**3
+
+
+def schedule_ratio(speed_mps: ArrayLike, table: NDArray[np.float64]) -> NDArray[np.float64]:
+    """r(V) from a rotor-speed schedule sampled every :data:`SCHEDULE_STEP_MPS` from V = 0.
+
+    Linear interpolation, held at the last entry beyond the table (as ``np.interp``).
+
+    Parameters
+    ----------
+    speed_mps
+        Airspeed, m/s: any shape for a (L,) ``table``; (n,) or (k, n) for an (n, L) table
+        (one schedule per drone, the drones along the last axis).
+    table
+        (L,) or (n, L) r at V = 0, step, ..., (L − 1) step.
+    """
+    v = np.abs(np.asarray(speed_mps, dtype=np.float64))
+    last = table.shape[-1] - 1
+    if last == 0:
+        return np.broadcast_to(table[..., 0], np.broadcast_shapes(v.shape, table.shape[:-1]))
+    f = v / SCHEDULE_STEP_MPS
+    i0 = np.minimum(f, last - 1).astype(np.intp)  # floor: f >= 0
+    t = np.minimum(f - i0, 1.0)
+    if table.ndim == 1:
+        lo, hi = table[i0], table[i0 + 1]
+    else:
+        cols = np.arange(table.shape[0])
+        lo, hi = table[cols, i0], table[cols, i0 + 1]
+    return lo + (hi - lo) * t
+
+
+_SCHEDULES: dict[tuple[object, ...], tuple[float, ...]] = {}
+
+
+def _schedule(af: Airframe) -> tuple[float, ...]:
+    """r(V) = Ω(V) / Ω_h of steady level flight at V = 0, step, ... up to the top speed
+    (standard air density), solved once per airframe and process (~0.5 ms per speed)."""
+    key = _trim_key(af)
+    if key not in _SCHEDULES:
+        top = math.ceil(af.max_speed_mps / SCHEDULE_STEP_MPS)
+        w_h = af.hover_rotor_speed_radps
+        _SCHEDULES[key] = tuple(
+            level_trim(af, i * SCHEDULE_STEP_MPS).rotor_speed_radps / w_h for i in range(top + 1)
+        )
+    return _SCHEDULES[key]
+
+
+def _trim_key(af: Airframe) -> tuple[object, ...]:
+    """Everything :func:`level_trim`'s rotor speed depends on (an Airframe holds arrays, so it
+    is not itself hashable)."""
+    return (
+        af.name,
+        af.mass_kg,
+        af.n_rotors,
+        af.kf_n_per_radps2,
+        af.rotor_radius_m,
+        af.blade_solidity,
+        af.drag_coeff_xy_n_per_mps2,
+        af.rotor_drag_coeff_kg_per_rad,
+        af.max_speed_mps,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,12 +161,24 @@ class PowerModel:
     v0_mps: float  #: mean rotor induced velocity in hover
     parasite_coeff_w_per_mps3: float  #: ½ d0 ρ s A
     efficiency: float  #: shaft / electrical, (0, 1]
+    #: r(V) = Ω(V) / Ω_h every :data:`SCHEDULE_STEP_MPS` from V = 0; (1.0,): Zeng's constant Ω
+    rotor_speed_ratio: tuple[float, ...] = (1.0,)
 
     @classmethod
     def from_airframe(
-        cls, af: Airframe, *, air_density_kgpm3: float = AIR_DENSITY_KGPM3
+        cls,
+        af: Airframe,
+        *,
+        air_density_kgpm3: float = AIR_DENSITY_KGPM3,
+        rotor_speed: str = "trimmed",
     ) -> PowerModel:
-        """Parameters from an airframe: A = n π R² (all rotors), Ω = hover rotor speed, W = m g."""
+        """Parameters from an airframe: A = n π R² (all rotors), Ω_h = hover rotor speed, W = m g.
+
+        ``rotor_speed``: "trimmed" (the default) evaluates the profile term at the rotor speed
+        of steady level flight; "hover" holds Ω_h, Zeng et al.'s own constant-speed model.
+        """
+        if rotor_speed not in ("trimmed", "hover"):
+            raise ValueError(f"rotor_speed {rotor_speed!r}: use 'trimmed' or 'hover'")
         rho = air_density_kgpm3
         area = af.disc_area_m2
         omega = af.hover_rotor_speed_radps
@@ -106,6 +193,7 @@ class PowerModel:
             v0_mps=math.sqrt(w / (2.0 * rho * area)),
             parasite_coeff_w_per_mps3=0.5 * af.fuselage_drag_ratio * rho * s * area,
             efficiency=af.powertrain_efficiency,
+            rotor_speed_ratio=_schedule(af) if rotor_speed == "trimmed" else (1.0,),
         )
 
     def shaft_power_w(self, speed_mps: ArrayLike) -> NDArray[np.float64]:
@@ -117,7 +205,12 @@ class PowerModel:
             self.u_tip_mps,
             self.v0_mps,
             self.parasite_coeff_w_per_mps3,
+            self.rotor_speed_ratio_at(speed_mps),
         )
+
+    def rotor_speed_ratio_at(self, speed_mps: ArrayLike) -> NDArray[np.float64]:
+        """r(V) = Ω(V) / Ω_h at ``speed_mps`` (any shape), from the schedule."""
+        return schedule_ratio(speed_mps, np.asarray(self.rotor_speed_ratio))
 
     def power_w(self, speed_mps: ArrayLike) -> NDArray[np.float64]:
         """Electrical power P(V) / efficiency, W; vectorised over ``speed_mps``."""
@@ -164,6 +257,8 @@ class PowerModel:
             "parasite_coeff_w_per_mps3": self.parasite_coeff_w_per_mps3,
             "efficiency": self.efficiency,
             "hover_power_w": self.hover_power_w,
+            "schedule_step_mps": SCHEDULE_STEP_MPS,
+            "rotor_speed_ratio": list(self.rotor_speed_ratio),
         }
 
 
@@ -189,6 +284,16 @@ class FleetPower:
         self._efficiency = col("efficiency")
         self._two_v0_sq = 2.0 * col("v0_mps") ** 2
         self._u_tip_sq = col("u_tip_mps") ** 2
+        # (n, L) rotor-speed schedules, each padded with its last entry (= held, as in
+        # schedule_ratio) to the longest
+        width = max(len(m.rotor_speed_ratio) for m in models) if models else 1
+        self._ratio = np.array(
+            [
+                m.rotor_speed_ratio + m.rotor_speed_ratio[-1:] * (width - len(m.rotor_speed_ratio))
+                for m in models
+            ],
+            dtype=np.float64,
+        ).reshape(len(models), width)
         # An upper bound on the electrical power at any speed the plant can fly, W: while
         # every drone has the energy for a whole step at this power, no drone can run out
         # within the step, and the per-drone flight-time computation can be skipped.
@@ -202,6 +307,7 @@ class FleetPower:
         v2 = v**2
         x = v2 / self._two_v0_sq
         induced_ratio = np.sqrt(1.0 / (np.sqrt(1.0 + x * x) + x))
-        profile = self._p0_w * (1.0 + 3.0 * v2 / self._u_tip_sq)
+        r = schedule_ratio(v, self._ratio)
+        profile = self._p0_w * r * (r * r + 3.0 * v2 / self._u_tip_sq)
         p = profile + self._pi_w * induced_ratio + self._parasite * v**3
         return p / self._efficiency
