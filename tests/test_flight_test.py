@@ -112,7 +112,7 @@ def test_velocity_loop_converges_in_a_10_mps_wind(windy: FlightTestResult) -> No
     # Holding station in a 10 m/s wind is flying at 10 m/s airspeed: translational lift
     # makes it cheaper than hover (the drag, balanced by tilting, costs less than the
     # induced power saved), and it costs what the level trim of the same laws says
-    # (sim3d.trim; the grid's model is 10 % higher there, docs/physics.md).
+    # (chaoswarm.core.rotor.level_trim; docs/physics.md).
     assert r.hover_power_w < r.hover_power_model_w
     trim_w = level_trim(load_airframe("matrice300"), 10.0).power_w
     assert r.hover_power_w == pytest.approx(trim_w, rel=0.02)

@@ -106,6 +106,8 @@ def test_cli_power_curve_json_has_both_curves(tmp_path) -> None:
     )  # fmt: skip
     doc = json.loads(out.stdout)
     assert doc["model"] == "x500" and doc["speeds_mps"] == [0.0, 4.0]
-    assert len(doc["physics_w"]) == len(doc["model_w"]) == 2
+    assert len(doc["physics_w"]) == len(doc["model_w"]) == len(doc["zeng_constant_speed_w"]) == 2
+    assert doc["model_w"][0] == pytest.approx(doc["zeng_constant_speed_w"][0], rel=1e-12)  # hover
+    assert doc["model_w"][1] < doc["zeng_constant_speed_w"][1]  # the rotors turn slower at 4 m/s
     assert (tmp_path / "pc" / "power_curve_x500.png").stat().st_size > 1000
     assert json.loads((tmp_path / "pc" / "power_curve.json").read_text())["model"] == "x500"

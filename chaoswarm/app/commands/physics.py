@@ -110,15 +110,22 @@ PUBLISHED_POINTS: dict[str, tuple[tuple[float, float, str], ...]] = {
 
 def power_curve_doc(physics: dict[str, Any]) -> dict[str, Any]:
     """The physics entry point's curve plus ``model_w``, the grid plant's electric power
-    (:class:`chaoswarm.plants.energy.PowerModel`) at the same speeds, W."""
+    (:class:`chaoswarm.plants.energy.PowerModel`) at the same speeds, W, and
+    ``zeng_constant_speed_w``, the same model at Zeng et al.'s constant hover rotor speed."""
     import numpy as np
 
     from chaoswarm.core.airframes import load_airframe
     from chaoswarm.plants.energy import PowerModel
 
-    pm = PowerModel.from_airframe(load_airframe(physics["model"]))
-    model_w = [float(x) for x in pm.power_w(np.asarray(physics["speeds_mps"], dtype=float))]
-    return {**physics, "model_w": model_w}
+    af = load_airframe(physics["model"])
+    v = np.asarray(physics["speeds_mps"], dtype=float)
+    model_w = PowerModel.from_airframe(af).power_w(v)
+    zeng_w = PowerModel.from_airframe(af, rotor_speed="hover").power_w(v)
+    return {
+        **physics,
+        "model_w": [float(x) for x in model_w],
+        "zeng_constant_speed_w": [float(x) for x in zeng_w],
+    }
 
 
 def plot_power_curve(doc: dict[str, Any], path: Path, *, overwrite: bool = False) -> Path:
@@ -137,8 +144,11 @@ def plot_power_curve(doc: dict[str, Any], path: Path, *, overwrite: bool = False
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ax.plot(doc["flown_mps"], doc["physics_w"], "o-", label="physics plant (PyBullet, flown)")
     fine = np.linspace(0.0, max(doc["speeds_mps"]), 200)
-    pm = PowerModel.from_airframe(load_airframe(model))
-    ax.plot(fine, pm.power_w(fine), "-", label="grid model (Zeng et al. 2019)")
+    af = load_airframe(model)
+    pm = PowerModel.from_airframe(af)
+    ax.plot(fine, pm.power_w(fine), "-", label="grid model (Zeng et al. 2019, trimmed rotor speed)")
+    zeng = PowerModel.from_airframe(af, rotor_speed="hover")
+    ax.plot(fine, zeng.power_w(fine), "--", color="0.5", label="Zeng et al., constant rotor speed")
     for v, pw, label in PUBLISHED_POINTS.get(model, ()):
         ax.plot([v], [pw], "k*", markersize=10, label=label)
     ax.set_xlabel("airspeed, m/s")
