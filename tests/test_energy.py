@@ -202,3 +202,22 @@ def test_fleet_power_pads_each_schedule_with_its_last_entry() -> None:
     v = np.array([[0.0, 0.0, 0.0], [9.3, 9.3, 9.3], [30.0, 30.0, 30.0]])
     want = np.array([[float(m.power_w(x)) for m, x in zip(ms, row, strict=True)] for row in v])
     np.testing.assert_allclose(fleet.electric_power_w(v), want, rtol=1e-14)
+
+
+def test_schedule_ends_where_the_trim_does_and_is_held_from_there(monkeypatch) -> None:
+    from dataclasses import replace
+
+    import chaoswarm.plants.energy as energy
+    from chaoswarm.core.errors import ScenarioError
+    from chaoswarm.core.rotor import level_trim
+
+    def trim_below_5(af, v):
+        if v > 5.0:
+            raise ScenarioError("speed_mps", v, "an airspeed it can trim at")
+        return level_trim(af, v)
+
+    monkeypatch.setattr(energy, "level_trim", trim_below_5)
+    af = replace(load_airframe("x500"), name="x500-test-trim")  # a key of its own
+    m = PowerModel.from_airframe(af)
+    assert len(m.rotor_speed_ratio) == 11  # 0, 0.5, ..., 5 m/s
+    assert float(m.rotor_speed_ratio_at(9.0)) == m.rotor_speed_ratio[-1]

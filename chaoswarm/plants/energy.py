@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
 from chaoswarm.core.airframes import AIR_DENSITY_KGPM3, Airframe
+from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rotor import level_trim
 
 #: Airspeed step of the rotor-speed schedule r(V), m/s (linear interpolation in between; the
@@ -119,14 +120,19 @@ _SCHEDULES: dict[tuple[object, ...], tuple[float, ...]] = {}
 
 def _schedule(af: Airframe) -> tuple[float, ...]:
     """r(V) = Ω(V) / Ω_h of steady level flight at V = 0, step, ... up to the top speed
-    (standard air density), solved once per airframe and process (~0.5 ms per speed)."""
+    (standard air density), solved once per airframe and process (~0.5 ms per speed). The
+    table ends at the first speed without a trim (none for the shipped airframes)."""
     key = _trim_key(af)
     if key not in _SCHEDULES:
         top = math.ceil(af.max_speed_mps / SCHEDULE_STEP_MPS)
         w_h = af.hover_rotor_speed_radps
-        _SCHEDULES[key] = tuple(
-            level_trim(af, i * SCHEDULE_STEP_MPS).rotor_speed_radps / w_h for i in range(top + 1)
-        )
+        ratios = [1.0]  # hover, by the definition of ω_h
+        for i in range(1, top + 1):
+            try:
+                ratios.append(level_trim(af, i * SCHEDULE_STEP_MPS).rotor_speed_radps / w_h)
+            except ScenarioError:
+                break  # no trim from here on (an odd user airframe): hold the last one
+        _SCHEDULES[key] = tuple(ratios)
     return _SCHEDULES[key]
 
 
