@@ -437,31 +437,132 @@ class Cascade:
         * the mixer's saturation stages run only for a drone whose wrench is unreachable.
         """
         self._check_period(dt_s)
-        k = self._k
         ins = _kernel_inputs(state, est, cmd, wind_est_mps)
-        n = ins[0].shape[0]
-        vec3 = np.empty((6, n, 3))  # one allocation for the six (n, 3) outputs
-        vec1 = np.empty((3, n))
-        flags = np.empty((3, n), dtype=np.bool_)
-        rotor = np.empty((n, k.inverse.shape[0]))
-        v_air = np.empty((n, 2))
+        buf = _StepBuffers(ins[0].shape[0], self._k.inverse.shape[0])
+        self._run(ins, wind_est_mps, buf)
+        return buf.output(), CascadeState(buf.vel_int, buf.rate_int, ins[3].copy(), buf.yaw_sp)
+
+    def _run(
+        self,
+        ins: tuple[NDArray[np.float64], ...],
+        wind_est_mps: NDArray[np.float64] | None,
+        buf: _StepBuffers,
+    ) -> None:
+        """The compiled period on :func:`_kernel_inputs`-shaped ``ins``, into ``buf``."""
+        k = self._k
         gains = k.gains_wind_ff if self._feeds_wind(wind_est_mps) else k.gains
         _kern.cascade_kernel(
             *ins, k.consts, gains, k.inertia, k.inverse, k.allocation, k.room, k.flags,
-            rotor, vec1, vec3, v_air, flags,
+            buf.rotor, buf.vec1, buf.vec3, buf.v_air, buf.flags,
         )  # fmt: skip
-        out = CascadeOutput(
-            rotor_speed_radps=rotor,
+
+
+class _StepBuffers:
+    """The kernel's outputs for n drones of k rotors, allocated once: rotor speeds (n, k),
+    ``vec1`` (3, n), ``vec3`` (6, n, 3), ``v_air`` (n, 2), ``flags`` (3, n) (the layout of
+    :func:`autopilot._kernels.cascade_kernel`), and views of the next state in them."""
+
+    __slots__ = ("flags", "rate_int", "rotor", "v_air", "vec1", "vec3", "vel_int", "yaw_sp")
+
+    def __init__(self, n: int, k: int) -> None:
+        self.vec3 = np.empty((6, n, 3))  # one allocation for the six (n, 3) outputs
+        self.vec1 = np.empty((3, n))
+        self.flags = np.empty((3, n), dtype=np.bool_)
+        self.rotor = np.empty((n, k))
+        self.v_air = np.empty((n, 2))
+        self.vel_int, self.rate_int, self.yaw_sp = self.vec3[4], self.vec3[5], self.vec1[2]
+
+    def output(self) -> CascadeOutput:
+        """The step's :class:`CascadeOutput` (views of the buffers)."""
+        vec1, vec3, flags = self.vec1, self.vec3, self.flags
+        return CascadeOutput(
+            rotor_speed_radps=self.rotor,
             thrust_n=vec1[0],
             torque_nm=vec3[0],
             accel_cmd_mps2=vec3[1],
             thrust_world_n=vec3[2],
             tilt_cmd_rad=vec1[1],
             yaw_sp_rad=vec1[2],
-            air_velocity_cmd_mps=v_air,
+            air_velocity_cmd_mps=self.v_air,
             rate_cmd_radps=vec3[3],
             tilt_limited=flags[0],
             thrust_limited=flags[1],
             mixer_saturated=flags[2],
         )
-        return out, CascadeState(vec3[4], vec3[5], ins[3].copy(), vec1[2])
+
+
+class CascadeRunner:
+    """One :class:`Cascade` flown in place on a fixed set of n drones (the plant's loop).
+
+    :meth:`step` is :meth:`Cascade.step` (the same compiled period, the same values) with
+    the state and the outputs kept in buffers allocated once instead of a new
+    :class:`CascadeOutput` and :class:`CascadeState` per period: two output buffers, used
+    in turn, so a period reads the integrators the last one wrote into the other.
+
+    Parameters
+    ----------
+    cascade
+        The cascade (its gains must be designed for ``dt_s``).
+    state
+        The initial state (:meth:`Cascade.initial_state`).
+    dt_s
+        The control period, s.
+    """
+
+    def __init__(self, cascade: Cascade, state: CascadeState, dt_s: float) -> None:
+        cascade._check_period(dt_s)
+        n, k = state.yaw_sp_rad.shape[0], cascade._k.inverse.shape[0]
+        self._cascade = cascade
+        self._bufs = (_StepBuffers(n, k), _StepBuffers(n, k))
+        self._cur = 0
+        last = self._bufs[0]
+        last.vel_int[:] = state.vel_integral_m
+        last.rate_int[:] = state.rate_integral_rad
+        last.yaw_sp[:] = state.yaw_sp_rad
+        self._prev_rates = np.array(state.prev_rates_radps, dtype=np.float64)
+
+    @property
+    def rotor_speed_radps(self) -> NDArray[np.float64]:
+        """(n, k) the last period's rotor speed commands, rad/s (rewritten by the next
+        :meth:`step`)."""
+        return self._bufs[self._cur].rotor
+
+    @property
+    def thrust_world_n(self) -> NDArray[np.float64]:
+        """(n, 3) the last period's T · body z, N (rewritten by the next :meth:`step`)."""
+        return self._bufs[self._cur].vec3[2]
+
+    @property
+    def output(self) -> CascadeOutput:
+        """The last period's :class:`CascadeOutput` (views, rewritten by the next step)."""
+        return self._bufs[self._cur].output()
+
+    @property
+    def state(self) -> CascadeState:
+        """The state the next period starts from (copies)."""
+        b = self._bufs[self._cur]
+        return CascadeState(
+            b.vel_int.copy(), b.rate_int.copy(), self._prev_rates.copy(), b.yaw_sp.copy()
+        )
+
+    def step(
+        self,
+        est: EstimatedState,
+        cmd: CascadeCommand,
+        wind_est_mps: NDArray[np.float64] | None,
+    ) -> None:
+        """One control period (the arguments of :meth:`Cascade.step`, the period fixed)."""
+        last = self._bufs[self._cur]
+        self._cur ^= 1
+        f64, c = np.float64, np.ascontiguousarray
+        n = last.yaw_sp.shape[0]
+        wind = np.zeros((n, 2)) if wind_est_mps is None else c(wind_est_mps, dtype=f64)
+        omega = c(est.rates_body_radps, dtype=f64)
+        ins = (
+            c(est.pos_m, dtype=f64), c(est.vel_mps, dtype=f64), c(est.rot, dtype=f64), omega,
+            c(cmd.track_rad, dtype=f64), c(cmd.ground_speed_mps, dtype=f64),
+            c(cmd.altitude_m, dtype=f64), wind, last.vel_int, last.rate_int, self._prev_rates,
+            last.yaw_sp,
+        )  # fmt: skip
+        self._cascade._run(ins, wind_est_mps, self._bufs[self._cur])
+        self._prev_rates[:] = omega  # after the kernel, which reads the previous rates

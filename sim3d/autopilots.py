@@ -25,7 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, CascadeState, EstimatedState
+from autopilot.cascade import (
+    Cascade,
+    CascadeCommand,
+    CascadeConfig,
+    CascadeRunner,
+    EstimatedState,
+)
 from autopilot.wind_estimator import (
     ScaledWindEstimator,
     WindNoise,
@@ -71,7 +77,7 @@ class _Group:
     idx: NDArray[np.intp] | slice  #: which drones (a slice when the group is the whole fleet)
     n_rotors: int
     cascade: Cascade
-    state: CascadeState | None
+    runner: CascadeRunner | None  #: the cascade flown in place (set by Autopilots.start)
     drag_per_mass: float  #: nominal β = c_xy / m, 1/m
 
 
@@ -128,7 +134,8 @@ class Autopilots:
     def start(self, nav: Navigation, truth: TrueState) -> None:
         """The cascades' initial states from the first navigation solution."""
         for g in self.groups:
-            g.state = g.cascade.initial_state(self._estimated(g, nav, truth))
+            state = g.cascade.initial_state(self._estimated(g, nav, truth))
+            g.runner = CascadeRunner(g.cascade, state, self._dt_ap)
         self._prev_vel = truth.vel.copy()
 
     @staticmethod
@@ -175,19 +182,13 @@ class Autopilots:
         self.fly_track, self.fly_speed = cmd.track_rad, cmd.ground_speed_mps
         wind_est = self.estimator.estimate_mps
         for g in self.groups:
-            s = g.idx
-            whole = isinstance(s, slice)  # one model: cmd and the estimate as they are
-            out, g.state = g.cascade.step(
-                g.state,  # type: ignore[arg-type]  # set by start()
-                self._estimated(g, nav, truth),
-                cmd
-                if whole
-                else CascadeCommand(cmd.track_rad[s], cmd.ground_speed_mps[s], cmd.altitude_m[s]),
-                wind_est if whole else wind_est[s],
-                self._dt_ap,
-            )
-            if isinstance(s, slice):
-                self.rotor_cmd[:, : g.n_rotors] = out.rotor_speed_radps
+            s, run = g.idx, g.runner
+            assert run is not None, "Autopilots.start() first"
+            if isinstance(s, slice):  # one model: cmd, the estimate and the arrays as they are
+                run.step(self._estimated(g, nav, truth), cmd, wind_est)
+                self.rotor_cmd[:, : g.n_rotors] = run.rotor_speed_radps
             else:
-                self.rotor_cmd[s, : g.n_rotors] = out.rotor_speed_radps
-            self.thrust_world[s] = out.thrust_world_n
+                sub = CascadeCommand(cmd.track_rad[s], cmd.ground_speed_mps[s], cmd.altitude_m[s])
+                run.step(self._estimated(g, nav, truth), sub, wind_est[s])
+                self.rotor_cmd[s, : g.n_rotors] = run.rotor_speed_radps
+            self.thrust_world[s] = run.thrust_world_n

@@ -15,6 +15,7 @@ from autopilot.cascade import (
     Cascade,
     CascadeCommand,
     CascadeConfig,
+    CascadeRunner,
     CascadeState,
     EstimatedState,
     YawMode,
@@ -307,6 +308,41 @@ def test_same_inputs_same_outputs() -> None:
     ]  # fmt: skip
     first, _ = c.step(c.initial_state(est), est, cmd, wind, 1 / AUTOPILOT_HZ)
     np.testing.assert_allclose(first.rotor_speed_radps, np.array(single), rtol=1e-12)
+
+
+def test_runner_flies_the_steps_of_cascade_step_bit_for_bit() -> None:
+    """CascadeRunner (the plant's in-place loop) gives Cascade.step's rotor speeds, thrust
+    and state exactly, period after period, with the state moving (inputs change each
+    period, a wind estimate and None alternate: both gain sets)."""
+    c = cascade("matrice300")
+    rng = np.random.default_rng(5)
+    n = 3
+    est0 = level_state(n)
+    state = c.initial_state(est0)
+    runner = CascadeRunner(c, state, 1 / AUTOPILOT_HZ)
+    for j in range(12):
+        quat = np.column_stack([rng.normal(0, 0.05, (n, 3)), np.ones(n)])
+        pos = rng.normal(0, 2, (n, 3)) + np.array([0.0, 0.0, 10.0])
+        est = EstimatedState(pos, rng.normal(0, 3, (n, 3)), quat_xyzw_to_rotmat(quat),
+                             rng.normal(0, 0.3, (n, 3)))  # fmt: skip
+        cmd = CascadeCommand(rng.uniform(-3, 3, n), rng.uniform(0, 12, n), np.full(n, 12.0))
+        wind = rng.normal(0, 4, (n, 2)) if j % 3 else None
+        out, state = c.step(state, est, cmd, wind, 1 / AUTOPILOT_HZ)
+        runner.step(est, cmd, wind)
+        assert np.array_equal(runner.rotor_speed_radps, out.rotor_speed_radps)
+        assert np.array_equal(runner.thrust_world_n, out.thrust_world_n)
+        assert np.array_equal(runner.output.rate_cmd_radps, out.rate_cmd_radps)
+        got = runner.state
+        for a, b in zip(
+            (got.vel_integral_m, got.rate_integral_rad, got.prev_rates_radps, got.yaw_sp_rad),
+            (state.vel_integral_m, state.rate_integral_rad, state.prev_rates_radps,
+             state.yaw_sp_rad),
+            strict=True,
+        ):  # fmt: skip
+            assert np.array_equal(a, b)
+    assert np.any(state.vel_integral_m != 0) and np.any(state.rate_integral_rad != 0)
+    with pytest.raises(ValueError, match="48 Hz"):
+        CascadeRunner(c, state, 1 / 50)
 
 
 def _one(est: EstimatedState, i: int) -> EstimatedState:
