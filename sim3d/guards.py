@@ -46,6 +46,7 @@ __all__ = [
     "GUARD_REACTION_S",
     "NEIGHBOUR_MARGIN_M",
     "BoundarySegments",
+    "CommandVelocity",
     "DroneBodies",
     "Geofence",
     "NeighbourGuard",
@@ -274,6 +275,36 @@ def _heading_velocity(track: FloatArray, speed: FloatArray) -> FloatArray:
     np.sin(track, out=v[:, 1])
     v *= speed[:, None]
     return v
+
+
+class CommandVelocity:
+    """The ground velocity of one autopilot step's command, shared by the guards.
+
+    The fence, the neighbour guard and the obstacle guard each need the (n, 2) velocity
+    speed · (cos track, sin track) of the command they receive, and most steps each passes
+    the command on unchanged (the same arrays): :meth:`of` computes it once per (track,
+    speed) pair of arrays and hands the same (read-only by convention) array to the next
+    guard. The plant :meth:`clear` s it at every autopilot step, before the guards run (its
+    delivered-command arrays are rewritten in place between steps).
+    """
+
+    __slots__ = ("_speed", "_track", "_v")
+
+    def __init__(self) -> None:
+        self._track: FloatArray | None = None
+        self._speed: FloatArray | None = None
+        self._v: FloatArray = np.zeros((0, 2))
+
+    def clear(self) -> None:
+        """Forget the last command (a new autopilot step)."""
+        self._track = self._speed = None
+
+    def of(self, track: FloatArray, speed: FloatArray) -> FloatArray:
+        """(n, 2) m/s: :func:`_heading_velocity` of ``track`` (rad), ``speed`` (m/s)."""
+        if track is not self._track or speed is not self._speed:
+            self._v = _heading_velocity(track, speed)
+            self._track, self._speed = track, speed
+        return self._v
 
 
 def _stop_bound_m(fast_mps: _F, brake_mps2: _F, reaction_s: float) -> _F:
@@ -553,6 +584,13 @@ class _Guard:
         self.armed = False  #: some drone may reach the hazard this tick
         self.brake_mps2 = np.asarray(bodies.brake_mps2, dtype=np.float64)  #: (n,) m/s²
         self._a_l = self.brake_mps2.tolist()  # as Python floats, for the scalar scans
+        #: the command velocity shared with the other guards (None: computed per call)
+        self.command_velocity: CommandVelocity | None = None
+
+    def _velocity(self, track: FloatArray, speed: FloatArray) -> FloatArray:
+        """(n, 2) ground velocity of the command (m/s), through :attr:`command_velocity`."""
+        shared = self.command_velocity
+        return _heading_velocity(track, speed) if shared is None else shared.of(track, speed)
 
     def _counted(
         self,
@@ -647,7 +685,7 @@ class ObstacleGuard(_Guard):
         drone, rx, ry, dist, gap = self._pairs(pos_m, vel_m, speed)
         if not drone:
             return track, speed
-        v = _heading_velocity(track, speed)  # (n, 2)
+        v = self._velocity(track, speed)  # (n, 2)
         # The few pairs left, in Python floats: the full computation's operations and order.
         a_l = self._a_l
         ux, uy, v_allow = [], [], []
@@ -667,7 +705,7 @@ class ObstacleGuard(_Guard):
         """:meth:`apply` for a few (drone, disc) pairs: the sparse scan in one compiled loop
         (:func:`sim3d._guard_kernel.obstacle_kernel`; the bound of :meth:`_pairs` on the
         faster of |speed| and √(v_x² + v_y²), the cap of :func:`_cap_pairs`, bit for bit)."""
-        v = _heading_velocity(track, speed)  # (n, 2)
+        v = self._velocity(track, speed)  # (n, 2)
         out = np.empty_like(v)
         capped = np.empty(v.shape[0], dtype=np.bool_)
         status = obstacle_kernel(
@@ -810,7 +848,7 @@ class Geofence(_Guard):
 
         ``xy``, ``vel_now``: (n, 2) navigation position, m, and velocity, m/s.
         """
-        v = _heading_velocity(track, speed)
+        v = self._velocity(track, speed)
         v, hit = geofence_velocity(
             xy,
             v,
@@ -966,7 +1004,7 @@ class NeighbourGuard(_Guard):
         ``t_s``: now, s; ``flying``: (n,) which drones fly; ``nav_pos``/``nav_vel``: (n, ≥ 2)
         navigation solution, m and m/s; ``track``/``speed``: (n,) the command so far.
         """
-        vel_cmd = _heading_velocity(track, speed)
+        vel_cmd = self._velocity(track, speed)
         if not self._compiled:
             return self._apply_python(t_s, flying, nav_pos, nav_vel, vel_cmd, track, speed)
         tab = self._table.synced(self.views)

@@ -155,6 +155,7 @@ from .guards import (
     GEOFENCE_MARGIN_M,
     NEIGHBOUR_MARGIN_M,
     BoundarySegments,
+    CommandVelocity,
     DroneBodies,
     Geofence,
     NeighbourGuard,
@@ -270,6 +271,10 @@ class PhysicsPlant:
         gnss = gnss_params_from_config(spec.stages.gnss)
         self._fence = Geofence(spec.area.polygon, bodies, gnss.total_sigma_m, enabled=geofence)
         self._nbr = NeighbourGuard(bodies, gnss.total_sigma_m, enabled=neighbour_guard)
+        # One autopilot step's command velocity, shared by the guards (cleared every step).
+        self._cmd_vel = CommandVelocity()
+        for guard in (self._obstacle, self._fence, self._nbr):
+            guard.command_velocity = self._cmd_vel
         # The bodies fly the drawn airframes; guards, cascades and the estimator the nominal.
         self.mismatch = Mismatch.draw(airframes, float(pc.model_mismatch), int(spec.seed))
         self._swarm = self._spawn(airframes, bodies.half_span_m, gnss)
@@ -496,6 +501,7 @@ class PhysicsPlant:
         nav.solve(k)  # the last fix propagated by the IMU (lag-free), baro z
         self._ap.estimate_wind(truth, nav, self._swarm.alive)
         track, speed, alt = self._landing.setpoints(k * self._dt, nav, truth, self._link)
+        self._cmd_vel.clear()  # the delivered command arrays were rewritten in place
         if self._fence.near:
             self._fence.note_outside(pos[:, :2], self._swarm.alive)
             if self._fence.enabled:

@@ -419,3 +419,30 @@ def _scan(g: sg.NeighbourGuard, t: float, flying: list, pos, vel, v):  # type: i
     """The Python scan's pairs and the (command, velocity) lists _cap_pairs takes."""
     vc, vn = v.tolist(), vel[:, :2].tolist()
     return (*g._pairs(t, flying, pos[:, :2].tolist(), vc, vn), vc, vn)
+
+
+def test_command_velocity_is_computed_once_per_command_and_cleared_per_step() -> None:
+    """The guards' shared command velocity: speed (cos, sin) of the track (hand values), the
+    same array while the same (track, speed) arrays come back, a new one for a new command,
+    and after clear() the values of arrays rewritten in place (the plant's delivered
+    commands). A guard with it returns what a guard without it returns."""
+    cv = sg.CommandVelocity()
+    track, speed = np.array([0.0, math.pi / 2, math.pi]), np.array([2.0, 3.0, 4.0])
+    v = cv.of(track, speed)
+    np.testing.assert_allclose(v, [[2.0, 0.0], [0.0, 3.0], [-4.0, 0.0]], atol=1e-15)
+    assert cv.of(track, speed) is v
+    other = track.copy()
+    assert cv.of(other, speed) is not v
+    track[0] = math.pi / 2  # rewritten in place: only a clear() makes it seen
+    cv.clear()
+    np.testing.assert_allclose(cv.of(track, speed)[0], [0.0, 2.0], atol=1e-15)
+    obstacles = Obstacles(np.array([[20.0, 0.0]]), np.array([5.0]))
+    bodies = sg.DroneBodies.of([load_airframe("matrice300")] * 3)
+    plain, shared = sg.ObstacleGuard(obstacles, bodies), sg.ObstacleGuard(obstacles, bodies)
+    shared.command_velocity = sg.CommandVelocity()
+    pos = np.array([[5.0, 0.0, 30.0], [-40.0, 0.0, 30.0], [8.0, 3.0, 30.0]])
+    vel = np.array([[10.0, 0.0, 0.0], [0.0, 0.0, 0.0], [9.0, 0.0, 0.0]])
+    cmd = (np.zeros(3), np.array([12.0, 5.0, 10.0]))
+    got, want = shared.apply(pos, vel, *cmd), plain.apply(pos, vel, *cmd)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    assert not np.array_equal(got[1], cmd[1])  # the guard capped someone
