@@ -217,6 +217,15 @@ def _world_of(spec: PlantSpec) -> World:
     )
 
 
+def _shared_command_velocity(*guards: ObstacleGuard | Geofence | NeighbourGuard) -> CommandVelocity:
+    """One autopilot step's command velocity, shared by the guards (the plant clears it
+    every step)."""
+    shared = CommandVelocity()
+    for guard in guards:
+        guard.command_velocity = shared
+    return shared
+
+
 class PhysicsPlant:
     """n PyBullet multirotors flying the swarm's commands through links, GNSS and wind.
 
@@ -271,21 +280,18 @@ class PhysicsPlant:
         gnss = gnss_params_from_config(spec.stages.gnss)
         self._fence = Geofence(spec.area.polygon, bodies, gnss.total_sigma_m, enabled=geofence)
         self._nbr = NeighbourGuard(bodies, gnss.total_sigma_m, enabled=neighbour_guard)
-        # One autopilot step's command velocity, shared by the guards (cleared every step).
-        self._cmd_vel = CommandVelocity()
-        for guard in (self._obstacle, self._fence, self._nbr):
-            guard.command_velocity = self._cmd_vel
+        self._cmd_vel = _shared_command_velocity(self._obstacle, self._fence, self._nbr)
         # The bodies fly the drawn airframes; guards, cascades and the estimator the nominal.
         self.mismatch = Mismatch.draw(airframes, float(pc.model_mismatch), int(spec.seed))
         self._swarm = self._spawn(airframes, bodies.half_span_m, gnss)
-        self._wind: WindField = wind_from_config(
+        wind: WindField = wind_from_config(
             spec.stages.wind,
             rng=rng_for(int(spec.seed), Stream.WIND),
             altitude_m=float(spec.altitude_m),
             dt_s=1.0 / self.autopilot_hz,
         )
-        # A steady uniform field is sampled once (the hot loop then skips the call).
-        self._wind_steady = isinstance(self._wind, ConstantWind | NoWind)
+        # A steady uniform field is sampled once (_start), the hot loop then skips it: None.
+        self._wind = None if isinstance(wind, ConstantWind | NoWind) else wind
         self._link = Telemetry(
             spec.stages.link, n, self.physics_hz, spec.tick_s, int(spec.seed),
             np.asarray(spec.start_heading_rad, dtype=np.float64), float(spec.altitude_m),
@@ -296,7 +302,7 @@ class PhysicsPlant:
         )
         self._events = EventLog()
         self._landing = LandMode(self._swarm, self.autopilot_hz, self._events)
-        self._start()
+        self._start(wind)
 
     def _spawn(
         self, airframes: list, half_span: NDArray[np.float64], gnss: GnssParams
@@ -335,14 +341,14 @@ class PhysicsPlant:
         self._nav = Navigation(gnss, swarm, self.physics_hz, self.autopilot_hz, int(spec.seed))
         return swarm
 
-    def _start(self) -> None:
-        """Initial state, first fix, the pre-flight reports and the first log sample."""
+    def _start(self, wind: WindField) -> None:
+        """Initial state and wind, first fix, the pre-flight reports, the first log sample."""
         nav, link, ap = self._nav, self._link, self._ap
         truth = nav.truth
         truth.read(0)
         nav.pos, nav.vel = truth.pos.copy(), truth.vel.copy()
         ap.start(nav, truth)
-        self._wind_now = self._wind.velocity(0.0, truth.pos)
+        self._wind_now = wind.velocity(0.0, truth.pos)
         nav.epoch(0)
         # The pre-flight fix, taken on the ground link before the mission starts.
         link.rep_pos = nav.horizontal(0)[0][:, :2].copy()
@@ -518,7 +524,7 @@ class PhysicsPlant:
             track, speed = self._obstacle.apply(pos, vel, track, speed)
         self._ap.fly(CascadeCommand(track, speed, alt), nav, truth)
         # The wind at the drones, for the drag of the next autopilot period.
-        if not self._wind_steady:
+        if self._wind is not None:
             self._wind_now = self._wind.velocity(k * self._dt, pos)
 
     def _observe(self, arrived: NDArray[np.bool_]) -> Observation:
