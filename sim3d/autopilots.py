@@ -127,6 +127,9 @@ class Autopilots:
         self.thrust_world[:, 2] = [af.mass_kg * G_MPS2 for af in airframes]
         self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
         self.estimator = ScaledWindEstimator(n, fix_period_s, WIND_NOISE)
+        #: (n, 2) the estimator's wind estimate, m/s (C-ordered; replaced, never written in
+        #: place, at each update: read it, do not change it)
+        self.wind_estimate_mps = np.ascontiguousarray(self.estimator.estimate_mps)
         self._prev_vel = np.zeros((n, 3))
         #: the (track, speed) flown after the guards, (n,) rad and m/s
         self.fly_track, self.fly_speed = np.zeros(n), np.zeros(n)
@@ -172,6 +175,7 @@ class Autopilots:
             )
             valid = ok & nav.fresh & alive & steady
             self.estimator.update(nav.vel[:, :2], v_air, valid)
+            self.wind_estimate_mps = np.ascontiguousarray(self.estimator.estimate_mps)
             nav.fresh[:] = False
             nav.any_fresh = False
         self._prev_vel = vel
@@ -180,7 +184,7 @@ class Autopilots:
         """One autopilot step of every cascade on ``cmd``, the (n,) track (rad), speed (m/s)
         and altitude (m) to fly: sets :attr:`rotor_cmd` and :attr:`thrust_world`."""
         self.fly_track, self.fly_speed = cmd.track_rad, cmd.ground_speed_mps
-        wind_est = self.estimator.estimate_mps
+        wind_est = self.wind_estimate_mps
         for g in self.groups:
             s, run = g.idx, g.runner
             assert run is not None, "Autopilots.start() first"

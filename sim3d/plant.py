@@ -404,7 +404,7 @@ class PhysicsPlant:
     @property
     def wind_estimate_mps(self) -> NDArray[np.float64]:
         """(n, 2) onboard wind estimates (east, north), m/s."""
-        return self._ap.estimator.estimate_mps
+        return self._ap.wind_estimate_mps.copy()
 
     @property
     def gnss_params(self) -> GnssParams:
@@ -530,7 +530,7 @@ class PhysicsPlant:
     def _observe(self, arrived: NDArray[np.bool_]) -> Observation:
         active = self._swarm.status == _FLYING
         # The wind estimate rides in the constructor (dataclasses.replace costs ~10 µs a tick).
-        wind = self._ap.estimator.estimate_mps.copy()
+        wind = self._ap.wind_estimate_mps.copy()
         return self._link.observation(
             self._k * self._dt, arrived, active, self._swarm.energy_wh, wind
         )
@@ -552,7 +552,7 @@ class PhysicsPlant:
                 z=truth.pos[:, 2].copy(),
                 cmd_track=ap.fly_track.copy(),
                 cmd_speed=ap.fly_speed.copy(),
-                wind_est=ap.estimator.estimate_mps,
+                wind_est=ap.wind_estimate_mps,
                 wind_true=self._wind_now[:, :2].copy(),
                 reporting=obs.reporting.copy(),
                 report_err=np.hypot(d[:, 0], d[:, 1]),

@@ -280,5 +280,5 @@ class World:
         External forces applied since the previous step act during this one; PyBullet
         clears them afterwards.
         """
-        p.stepSimulation(physicsClientId=self._cid)
+        p.stepSimulation(self._cid)  # positional: keyword parsing costs ~0.2 µs a step
         self._step_count += 1
