@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["distance_kernel", "fence_kernel"]
+__all__ = ["contains_kernel", "distance_kernel", "fence_kernel"]
 
 
 @njit(cache=True, inline="always")
@@ -183,3 +183,40 @@ def distance_kernel(
             wx, wy, _t = _to_segment(x, y, ax[j], ay[j], dx[j], dy[j], inv_len2[j])
             best = _nan_min(best, math.hypot(wx, wy))
         out[i] = best
+
+
+@njit(cache=True)
+def contains_kernel(
+    xy: np.ndarray, edges: np.ndarray, margin_m: float, out: np.ndarray
+) -> bool:  # pragma: no cover - compiled
+    """Strictly-inside test of the (n, 2) points ``xy`` against the rings' ``edges`` (e, 4)
+    (x0, y0, x1, y1: every edge of every ring, its vertices as the rings give them) into
+    ``out`` (n,), by the crossing number (even-odd over the outline and the holes).
+
+    Returns False, with ``out`` unspecified, unless every answer is certain: each point
+    finite and farther than ``margin_m`` from every edge. Then the answer is exact: the
+    y comparisons are exact, and the x of a crossing, off by a few ulp of the coordinates,
+    lies farther than the point's distance to the edge (≥ ``margin_m``, many orders above
+    those ulp) from the point, so no rounding can move it across the point.
+    """
+    m2 = margin_m * margin_m
+    for i in range(xy.shape[0]):
+        px, py = xy[i, 0], xy[i, 1]
+        if not (math.isfinite(px) and math.isfinite(py)):
+            return False
+        inside = False
+        for j in range(edges.shape[0]):
+            x0, y0, x1, y1 = edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+            ex, ey = x1 - x0, y1 - y0
+            rx, ry = px - x0, py - y0
+            len2 = ex * ex + ey * ey
+            t = 0.0
+            if len2 > 0.0:
+                t = min(max((rx * ex + ry * ey) / len2, 0.0), 1.0)
+            wx, wy = rx - t * ex, ry - t * ey
+            if wx * wx + wy * wy <= m2:
+                return False
+            if (y0 > py) != (y1 > py) and px < x0 + (py - y0) * ex / ey:
+                inside = not inside
+        out[i] = inside
+    return True

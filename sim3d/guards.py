@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from chaoswarm.core.airframes import Airframe
 from chaoswarm.core.geometry import Obstacles
 
-from ._fence_kernel import distance_kernel, fence_kernel
+from ._fence_kernel import contains_kernel, distance_kernel, fence_kernel
 from ._guard_kernel import hypot_matches_python, neighbour_kernel, obstacle_kernel
 
 __all__ = [
@@ -100,17 +100,32 @@ class BoundarySegments:
     polygon: Any  #: the shapely polygon (prepared), for :meth:`contains`
     #: contiguous (ax, ay, dx, dy, 1/len²), each (s,): the hot loop's operands
     _cols: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
+    #: (e, 4) every ring edge (x0, y0, x1, y1) as the rings give it, for the compiled
+    #: inside test; None where shapely alone answers (an invalid polygon)
+    _edges: FloatArray | None = field(init=False, repr=False, compare=False)
+    _edge_margin_m: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a, d = self.start_m, self.delta_m
         cols = (a[:, 0], a[:, 1], d[:, 0], d[:, 1], 1.0 / self.len2_m2)
         object.__setattr__(self, "_cols", tuple(np.ascontiguousarray(c) for c in cols))
+        edges = None
+        if self.polygon.is_valid:  # the even-odd rule is shapely's answer on valid rings
+            rings = [np.asarray(r.coords, dtype=np.float64)[:, :2] for r in self._rings()]
+            edges = np.concatenate([np.hstack([r[:-1], r[1:]]) for r in rings])
+        object.__setattr__(self, "_edges", edges)
+        # far above the few-ulp round-off of a crossing's x, far below any real distance
+        scale = max((float(np.abs(e).max()) for e in [a, d] if e.size), default=0.0)
+        object.__setattr__(self, "_edge_margin_m", 1e-9 * (1.0 + scale))
+
+    def _rings(self) -> tuple[Any, ...]:
+        return (self.polygon.exterior, *self.polygon.interiors)
 
     @classmethod
     def from_polygon(cls, polygon: Any) -> BoundarySegments:
         """Segments of a shapely polygon's exterior and interior rings (holes)."""
         starts, deltas = [], []
-        for ring in (polygon.exterior, *polygon.interiors):
+        for ring in (polygon.exterior, *polygon.interiors):  # = _rings()
             xy = np.asarray(ring.coords, dtype=np.float64)[:, :2]  # closed: last == first
             d = np.diff(xy, axis=0)
             keep = np.hypot(d[:, 0], d[:, 1]) > 1e-9
@@ -168,10 +183,17 @@ class BoundarySegments:
     def contains(self, xy_m: FloatArray) -> NDArray[np.bool_]:
         """(n,) whether each position is strictly inside Ω (in a hole or on the outline: not).
 
-        ``shapely.contains_xy`` on the prepared polygon (its ufunc, called directly):
-        vectorised over the points, and a fraction of a numpy crossing-number test's cost
-        at a few drones.
+        ``shapely.contains_xy`` on the prepared polygon (its ufunc, called directly), or
+        its answer by the compiled crossing number
+        (:func:`sim3d._fence_kernel.contains_kernel`, a third of the ufunc's cost at a
+        few drones) when that is certain: every point finite and farther than a nanometre
+        per kilometre of coordinates from the outline (else shapely answers them all).
         """
+        if self._edges is not None:
+            xy = np.ascontiguousarray(xy_m, dtype=np.float64)
+            out = np.empty(xy.shape[0], dtype=np.bool_)
+            if contains_kernel(xy, self._edges, self._edge_margin_m, out):
+                return out
         return _contains_xy(self.polygon, xy_m[:, 0], xy_m[:, 1])
 
     def outside_m(self, xy_m: FloatArray) -> FloatArray:

@@ -351,3 +351,51 @@ def test_compiled_geofence_equals_its_numpy_form_bit_for_bit() -> None:
                 out, h,
             )  # fmt: skip
     assert hit_rows > 1000 and fallbacks > 10  # both paths were compared
+
+
+def test_compiled_inside_test_equals_shapely() -> None:
+    """BoundarySegments.contains by the compiled crossing number (sim3d._fence_kernel.
+    contains_kernel) against shapely's contains_xy on a rectangle, a concave polygon with
+    a hole and a repeated vertex: random points, points near the vertices, points on the
+    edges and vertices themselves, a NaN. Where the kernel is not certain (within its
+    margin of the outline, non-finite) it says so and shapely answers."""
+    from shapely.geometry import Polygon
+
+    from sim3d import _fence_kernel
+    from sim3d import guards as sg
+
+    rng = np.random.default_rng(3)
+    holed = Polygon(
+        [(0, 0), (200, 0), (200, 0), (260, 150), (100, 220), (-30, 120)],
+        holes=[[(60, 60), (120, 60), (90, 110)]],
+    )
+    uncertain = compiled = 0
+    for poly in (Polygon([(0, 0), (530, 0), (530, 400), (0, 400)]), holed):
+        seg = sg.BoundarySegments.from_polygon(poly)
+        assert seg._edges is not None
+        minx, miny, maxx, maxy = poly.bounds
+        verts = seg.start_m
+        for trial in range(3000):
+            n = int(rng.integers(1, 6))
+            if trial % 3 == 0:  # near the vertices (a few exactly on one)
+                xy = verts[rng.integers(0, len(verts), n)] + rng.normal(0, 2, (n, 2))
+                if trial % 30 == 0:
+                    xy[0] = verts[int(rng.integers(len(verts)))]
+            else:
+                xy = np.column_stack(
+                    [rng.uniform(minx - 20, maxx + 20, n), rng.uniform(miny - 20, maxy + 20, n)]
+                )
+            if trial % 7 == 0:  # a point on an edge
+                j = int(rng.integers(len(verts)))
+                xy[-1] = verts[j] + rng.uniform() * seg.delta_m[j]
+            if trial % 101 == 0:
+                xy[0, 1] = math.nan
+            want = sg._contains_xy(seg.polygon, xy[:, 0], xy[:, 1])
+            assert np.array_equal(seg.contains(xy), want)
+            out = np.empty(n, dtype=np.bool_)
+            if _fence_kernel.contains_kernel(xy, seg._edges, seg._edge_margin_m, out):
+                compiled += 1
+                assert np.array_equal(out, want)
+            else:
+                uncertain += 1
+    assert compiled > 4000 and uncertain > 100  # both paths were taken
