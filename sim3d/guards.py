@@ -674,6 +674,8 @@ class ObstacleGuard(_Guard):
         half_span = np.asarray(bodies.half_span_m, dtype=np.float64)
         #: (n, m) the disc as the airframe's centre sees it
         self.guard_r = self.radius_m[None, :] + half_span[:, None] + GUARD_MARGIN_M
+        # the compiled scan's outputs, read into lists at once: allocated once
+        self._out, self._capped = np.empty((bodies.n, 2)), np.empty(bodies.n, dtype=np.bool_)
 
     def arm(self, pos_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm for this tick only if some drone could reach a disc's guard zone.
@@ -728,8 +730,7 @@ class ObstacleGuard(_Guard):
         (:func:`sim3d._guard_kernel.obstacle_kernel`; the bound of :meth:`_pairs` on the
         faster of |speed| and √(v_x² + v_y²), the cap of :func:`_cap_pairs`, bit for bit)."""
         v = self._velocity(track, speed)  # (n, 2)
-        out = np.empty_like(v)
-        capped = np.empty(v.shape[0], dtype=np.bool_)
+        out, capped = self._out, self._capped
         status = obstacle_kernel(
             pos, vel_now, np.asarray(speed, dtype=np.float64), v, self.cx, self.cy,
             self.guard_r, self.brake_mps2, GUARD_REACTION_S, _SKIP_REL, _SKIP_ABS_M, out,
@@ -970,6 +971,8 @@ class NeighbourGuard(_Guard):
         #: changed in place: the compiled scan copies each new one into its table once)
         self.views: list[PeerView | None] = [None] * bodies.n
         self._table = _ViewTable(bodies.n)
+        n = bodies.n  # the compiled scan's outputs, read into lists at once: allocated once
+        self._scan_out = (np.empty((n * n, 4)), np.empty((n, 2)), np.empty(n, dtype=np.bool_))
         self._compiled = hypot_matches_python()  # else the Python scan (another CPython)
 
     def arm(
@@ -1030,9 +1033,7 @@ class NeighbourGuard(_Guard):
         if not self._compiled:
             return self._apply_python(t_s, flying, nav_pos, nav_vel, vel_cmd, track, speed)
         tab = self._table.synced(self.views)
-        n = vel_cmd.shape[0]
-        out, hit = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
-        pairs = np.empty((n * n, 4))
+        pairs, out, hit = self._scan_out
         status, m, n_capped = neighbour_kernel(
             t_s, np.asarray(flying, dtype=np.bool_), tab.has, tab.t, tab.q, tab.w, tab.live,
             nav_pos, vel_cmd, nav_vel, self.brake_mps2, self._radius, GUARD_REACTION_S,
