@@ -859,6 +859,111 @@ class _Status:
         self.powered_ids = [ids[j] for j in self.powered_idx]
 
 
+#: The contact screen's bounds: an acceleration no airframe reaches (20 g), m/s², and the
+#: air kept beyond the bounding spheres, m (PyBullet reports contact points only within its
+#: contact breaking threshold, 0.02 m, of touching).
+_SCREEN_ACCEL_MPS2 = 200.0
+_SCREEN_SLACK_M = 1.0
+
+
+@njit(cache=True)
+def _screen_kernel(
+    x: NDArray[np.float64],
+    alive: NDArray[np.bool_],
+    radius: NDArray[np.float64],
+    cyls: NDArray[np.float64],
+    boxes: NDArray[np.float64],
+    ground: bool,
+    t_s: float,
+) -> bool:  # pragma: no cover - compiled
+    """True if no drone can touch the ground, an obstacle or another drone within ``t_s``
+    seconds of the state ``x`` ((n, 13) as :class:`_StateCache`): each live drone's sphere
+    of ``radius`` (n,) m about its centre, grown by its travel bound |v| t + a t² / 2 and
+    :data:`_SCREEN_SLACK_M`, stays above z = 0 (``ground``), clear of every vertical
+    cylinder ``cyls`` (k, 5: centre x, y, radius, z bottom, z top) and box ``boxes`` (m, 6:
+    min xyz, max xyz), and of the other drones' grown spheres. False for a non-finite
+    state."""
+    n = x.shape[0]
+    reach = np.zeros(n)
+    for i in range(n):
+        if not alive[i]:
+            continue
+        px, py, pz, vx, vy, vz = x[i, 0], x[i, 1], x[i, 2], x[i, 7], x[i, 8], x[i, 9]
+        r = radius[i] + math.sqrt(vx * vx + vy * vy + vz * vz) * t_s
+        r += 0.5 * _SCREEN_ACCEL_MPS2 * t_s * t_s + _SCREEN_SLACK_M
+        if not (math.isfinite(r) and math.isfinite(px + py + pz)):
+            return False
+        if ground and pz - r <= 0.0:
+            return False
+        for c in range(cyls.shape[0]):
+            ex, ey = px - cyls[c, 0], py - cyls[c, 1]
+            dh = max(math.sqrt(ex * ex + ey * ey) - cyls[c, 2], 0.0)
+            dz = max(cyls[c, 3] - pz, 0.0, pz - cyls[c, 4])
+            if dh * dh + dz * dz <= r * r:
+                return False
+        for b in range(boxes.shape[0]):
+            dx = max(boxes[b, 0] - px, 0.0, px - boxes[b, 3])
+            dy = max(boxes[b, 1] - py, 0.0, py - boxes[b, 4])
+            dz = max(boxes[b, 2] - pz, 0.0, pz - boxes[b, 5])
+            if dx * dx + dy * dy + dz * dz <= r * r:
+                return False
+        reach[i] = r
+        for j in range(i):
+            if alive[j]:
+                ex, ey, ez = px - x[j, 0], py - x[j, 1], pz - x[j, 2]
+                if ex * ex + ey * ey + ez * ez <= (r + reach[j]) ** 2:
+                    return False
+    return True
+
+
+def _obstacle_bounds(cid: int, body: int) -> tuple[list[float], list[float]]:
+    """A static obstacle body as a vertical cylinder (x, y, radius, z bottom, z top) if it
+    is one unrotated cylinder (the world's obstacles), else its bounding box (min xyz, max
+    xyz): one of the two lists is empty."""
+    shapes = p.getCollisionShapeData(body, -1, cid)
+    pos, orn = p.getBasePositionAndOrientation(body, cid)
+    if len(shapes) == 1 and shapes[0][2] == p.GEOM_CYLINDER:
+        _, _, _, (height, r, _), _, local, local_orn = shapes[0]
+        if tuple(orn) == (0.0, 0.0, 0.0, 1.0) and tuple(local_orn) == (0.0, 0.0, 0.0, 1.0):
+            cx, cy, cz = (pos[a] + local[a] for a in range(3))
+            return [cx, cy, r, cz - height / 2.0, cz + height / 2.0], []
+    lo, hi = p.getAABB(body, -1, cid)
+    return [], [*lo, *hi]
+
+
+class _ContactScreen:
+    """Whether a block of physics steps can skip PyBullet's contact query.
+
+    The query (all pairs, once a step) only ever matters for a drone touching the ground,
+    an obstacle of the world or another drone (:func:`_classify_contacts` ignores the
+    rest): when :func:`_screen_kernel` proves that none can touch within the block, from
+    the state at its start, the query would return nothing that matters, and is skipped.
+    Each drone is bounded by the sphere about its centre through the farthest corner of
+    its collision box at spawn (a rigid body keeps its distances when it turns).
+    """
+
+    def __init__(self, cid: int, body_ids: Sequence[int], pos0: NDArray[np.float64],
+                 obstacle_ids: Sequence[int], ground: bool) -> None:  # fmt: skip
+        radius = []
+        for i, b in enumerate(body_ids):
+            lo, hi = (np.asarray(c, dtype=np.float64) for c in p.getAABB(b, -1, cid))
+            far = np.maximum(np.abs(lo - pos0[i]), np.abs(hi - pos0[i]))
+            radius.append(float(np.sqrt(far @ far)))
+        self.radius = np.array(radius)
+        bounds = [_obstacle_bounds(cid, o) for o in obstacle_ids]
+        self.cyls = np.array([c for c, _ in bounds if c], dtype=np.float64).reshape(-1, 5)
+        self.boxes = np.array([b for _, b in bounds if b], dtype=np.float64).reshape(-1, 6)
+        self.ground = bool(ground)
+
+    def quiet(self, s: _StateCache, step: int, alive: NDArray[np.bool_], t_s: float) -> bool:
+        """True if the ``t_s`` seconds from ``step`` need no contact query (``s`` must hold
+        the state at ``step``; a stale cache gives False)."""
+        if s.step != step:
+            return False
+        args = (self.radius, self.cyls, self.boxes, self.ground, t_s)
+        return bool(_screen_kernel(s.x, alive, *args))
+
+
 def _block_rows(
     wrench: NDArray[np.float64], start: int, st: _Status
 ) -> tuple[list[int], Iterator[tuple[float, float, float]]]:
@@ -1007,6 +1112,9 @@ class MultirotorSwarm:
         self._wrench = np.zeros((n, 6))
         self._start_step = world.step_count
         self._s.read(cid, world.step_count)
+        self._screen = _ContactScreen(
+            cid, ids, pos0, world.obstacle_ids, world.ground_id is not None
+        )
 
     # -- public read-only views --------------------------------------------------------
     @property
@@ -1144,9 +1252,9 @@ class MultirotorSwarm:
 
         One compiled call (:func:`_block_kernel`) gives the whole block on step-major
         ``(m, n, ...)`` arrays; per physics step only the PyBullet calls remain (one force
-        + one torque per powered body, the step, one contact query), fed by one iterator
-        over the block's wrench rows, and, only when a battery may run out inside the
-        block, the energy update.
+        + one torque per powered body, the step, one contact query unless the block is
+        :class:`_ContactScreen`-quiet), fed by one iterator over the block's wrench rows,
+        and, only when a battery may run out inside the block, the energy update.
         """
         n, r, st = self.n, self._rotors, self._st
         wrench = np.empty((m, n, 6))
@@ -1168,6 +1276,9 @@ class MultirotorSwarm:
             _ZERO3,
         )
         world_step, contact_points = self._world.step, p.getContactPoints
+        # No drone can touch anything that matters in this block: no contact query.
+        step0 = self._world.step_count
+        quiet = not st.any_landed and self._screen.quiet(self._s, step0, st.alive, m * self.dt_s)
         st.powered_changed = False
         ids, ft = _block_rows(wrench, 0, st)
         for j in range(m):
@@ -1182,7 +1293,7 @@ class MultirotorSwarm:
                 self._energy_wh = e[j].copy()
                 self._check_battery()
             # All pairs (bodyA = bodyB = -1, any link = -2), positionally.
-            contacts = contact_points(-1, -1, -2, -2, cid)
+            contacts = () if quiet else contact_points(-1, -1, -2, -2, cid)
             if contacts or st.any_landed:
                 self._check_contacts(contacts)
             if st.powered_changed:  # a drone went out: it gets no more force or energy

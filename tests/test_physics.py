@@ -394,3 +394,41 @@ def test_a_drone_going_out_inside_a_block_gets_no_more_thrust_or_energy() -> Non
         assert s.energy_wh[0] == pytest.approx(p_w * ev.t_s / 3600.0, rel=1e-9)
         assert s.power_w[0] == 0.0 and s.rotor_speed_radps[0].max() == 0.0
         assert abs(s.state().pos_m[1, 2] - 10.0) < 1e-6
+
+
+def test_the_contact_screen_never_skips_a_step_with_a_contact_that_matters() -> None:
+    """The block's contact query is skipped only where sim3d.multirotor._ContactScreen
+    proves no drone can touch the ground, an obstacle or another drone. Flown into all
+    three (a drone blown into a cylinder, two blown into each other, one dropped onto the
+    ground), every physics step whose screen said quiet has no drone contact in
+    PyBullet's own query after it; the screen says quiet far from everything and not in
+    the last steps before each contact."""
+    from sim3d.multirotor import _CONTACT_TOL_M
+
+    af = load_airframe("x500")
+    obs = Obstacles(center_m=np.array([[8.0, 0.0]]), radius_m=np.array([1.5]))
+    with World(obstacles=obs) as w:
+        start = [[0, 0, 10.0], [-3.0, 30.0, 10.0], [3.0, 30.0, 10.0], [0, -30.0, 3.0]]
+        s = MultirotorSwarm(w, [af] * 4, start)
+        wind = np.array([[20.0, 0, 0], [15.0, 0, 0], [-15.0, 0, 0], [0, 0, 0]])
+        cmd = hover_cmd(s)
+        cmd[3] = 0.0  # idle rotors: falls 3 m
+        quiet_steps = 0
+        for k in range(3 * 240):
+            s.state()  # the cache at this step (reading never changes the physics)
+            quiet = s._screen.quiet(s._s, w.step_count, s._st.alive, s.dt_s)
+            s.step(cmd, wind)
+            drones = set(s.body_ids)
+            hits = [
+                c for c in p.getContactPoints(physicsClientId=w.cid)
+                if (c[1] in drones or c[2] in drones) and c[8] <= _CONTACT_TOL_M
+            ]  # fmt: skip
+            assert not (quiet and hits), f"step {k}: quiet, but {len(hits)} contacts"
+            quiet_steps += quiet
+        assert s.alive.tolist() == [False, False, False, False]
+        assert {e.reason for e in s.crash_events} == {
+            OutReason.OBSTACLE,
+            OutReason.COLLISION,
+            OutReason.GROUND_IMPACT,
+        }
+        assert quiet_steps > 50  # far from everything at the start
