@@ -1018,7 +1018,7 @@ class NeighbourGuard(_Guard):
     def apply(
         self,
         t_s: float,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         nav_pos: FloatArray,
         nav_vel: FloatArray,
         track: FloatArray,
@@ -1026,7 +1026,8 @@ class NeighbourGuard(_Guard):
     ) -> TrackSpeed:
         """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
 
-        ``t_s``: now, s; ``flying``: (n,) which drones fly; ``nav_pos``/``nav_vel``: (n, ≥ 2)
+        ``t_s``: now, s; ``flying``: (n,) which drones fly (a bool array is taken as it is
+        by the compiled scan, a list converted); ``nav_pos``/``nav_vel``: (n, ≥ 2)
         navigation solution, m and m/s; ``track``/``speed``: (n,) the command so far.
         """
         vel_cmd = self._velocity(track, speed)
@@ -1054,7 +1055,7 @@ class NeighbourGuard(_Guard):
     def _apply_python(
         self,
         t_s: float,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         nav_pos: FloatArray,
         nav_vel: FloatArray,
         vel_cmd: FloatArray,
@@ -1074,7 +1075,7 @@ class NeighbourGuard(_Guard):
 
     def _dense_cap(
         self,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         nav_vel: FloatArray,
         vel_cmd: FloatArray,
         drone: list[int],
@@ -1099,7 +1100,7 @@ class NeighbourGuard(_Guard):
     def _pairs(
         self,
         t: float,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         p: list[list[float]],
         vc: list[list[float]],
         vn: list[list[float]],

@@ -515,7 +515,7 @@ class PhysicsPlant:
         # The neighbour guard acts before the obstacle guard: its view of the others is
         # relayed telemetry (late, GNSS errors), the obstacle guard's range sensor is exact.
         if self._nbr.armed:
-            flying = (self._swarm.status == _FLYING).tolist()
+            flying = self._swarm.status == _FLYING  # (n,) bool, as the compiled scan takes it
             track, speed = self._nbr.apply(k * self._dt, flying, nav.pos, nav.vel, track, speed)
         # The obstacle guard acts last: where a disc comes closer to the outline than the
         # two margins together there is no command satisfying both, and a touch is a crash
