@@ -1178,22 +1178,21 @@ class MultirotorSwarm:
         return s
 
     def state(self) -> SwarmState:
-        """The current true state (read from PyBullet if stale). Arrays are copies.
-
-        Reading never changes the physics: calling this more or less often gives the same
-        trajectory.
-        """
+        """The current true state (read from PyBullet if stale), as copies. Reading never
+        changes the physics: reading more or less often gives the same trajectory."""
         s = self._fresh()
         # omega_b: Rᵀ ω_world, computed by the read
         return SwarmState(s.pos.copy(), s.vel.copy(), s.quat.copy(), s.omega_b.copy())
 
     def rotation(self) -> NDArray[np.float64]:
-        """(n, 3, 3) body-to-world rotation matrices of the current state (a copy).
-
-        The same matrices :meth:`state`'s quaternions give, already computed for the drag
-        term, so the autopilot need not convert the quaternions again.
-        """
+        """(n, 3, 3) body-to-world rotations of the current state (a copy): the matrices of
+        :meth:`state`'s quaternions, already computed for the drag term."""
         return self._fresh().rot.copy()
+
+    def true_state(self) -> tuple[NDArray[np.float64], ...]:
+        """:meth:`state`'s position, velocity and body rates and :meth:`rotation`, copies."""
+        s = self._fresh()
+        return s.pos.copy(), s.vel.copy(), s.omega_b.copy(), s.rot.copy()
 
     # -- control -----------------------------------------------------------------------
     def disable(self, drone: int, reason: OutReason = OutReason.DISABLED, detail: str = "") -> None:

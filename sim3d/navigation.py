@@ -118,9 +118,8 @@ class TrueState:
         """Read the true state at step ``k`` (once) and record it for the GNSS."""
         if self.k == k:
             return
-        pos, vel, _quat, omega_b = self._swarm.state()
-        self.pos, self.vel, self.omega_b = pos, vel, omega_b
-        self.rot = self._swarm.rotation()
+        pos, vel, self.omega_b, self.rot = self._swarm.true_state()
+        self.pos, self.vel = pos, vel
         t = k * self._dt
         for push in self._sinks:
             push(t, pos, vel)

@@ -432,3 +432,24 @@ def test_the_contact_screen_never_skips_a_step_with_a_contact_that_matters() -> 
             OutReason.GROUND_IMPACT,
         }
         assert quiet_steps > 50  # far from everything at the start
+
+
+def test_true_state_is_state_and_rotation_in_one_read() -> None:
+    """MultirotorSwarm.true_state (the navigation's per-step read) gives state()'s position,
+    velocity and body rates and rotation(), bit for bit, as copies of its own."""
+    af = load_airframe("x500")
+    with World() as w:
+        s = MultirotorSwarm(w, [af, af], [[0, 0, 10.0], [5, 0, 10.0]], start_yaw_rad=[0.3, -1.0])
+        wind = np.array([[6.0, -2.0, 0.0], [0.0, 4.0, 0.0]])
+        cmd = hover_cmd(s)
+        cmd[:, 0] *= 1.02  # one rotor faster: the bodies turn
+        for _ in range(30):
+            s.step(cmd, wind)
+        pos, vel, omega_b, rot = s.true_state()
+        ref = s.state()
+        for a, b in zip((pos, vel, omega_b, rot), (ref.pos_m, ref.vel_mps, ref.omega_body_radps,
+                                                     s.rotation()), strict=True):  # fmt: skip
+            assert np.array_equal(a, b)
+        assert np.any(omega_b != 0.0) and np.any(vel != 0.0)  # it moved and turned
+        pos[:] = 0.0
+        assert np.array_equal(s.true_state()[0], ref.pos_m)  # a copy, not the cache
