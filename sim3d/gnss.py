@@ -392,7 +392,7 @@ class GnssReceiver:
                 self._bias = phi * self._bias + self._sigma_bias * math.sqrt(1 - phi**2) * w_bias
             epoch = t_fix - p.lag_s
             pos, vel = self._hist.at(epoch)
-            ok = ~(lost | self._dropped(t_fix))
+            ok = ~(lost | self._dropped(t_fix)) if self._windows else ~lost
             self._pos = np.where(ok[:, None], pos + self._bias + nu, np.nan)
             self._vel = np.where(ok[:, None], vel + mu, np.nan)
             self._epoch = np.where(ok, epoch, np.nan)

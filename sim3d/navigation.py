@@ -202,12 +202,18 @@ class Navigation:
             return
         epoch = float(fix.epoch_s[np.flatnonzero(new)[0]])
         pos_e, vel_e = self._history.at(epoch)
-        self._err_pos[new] = fix.pos_m[new] - pos_e[new]
-        self._err_vel[new] = fix.vel_mps[new] - vel_e[new]
-        self.fresh |= new
+        rows: NDArray[np.bool_] | slice = new
+        if np.count_nonzero(new) == new.size:  # every drone: whole rows, no mask (same values)
+            rows = slice(None)
+            self._err_pos[:] = fix.pos_m - pos_e
+            self._err_vel[:] = fix.vel_mps - vel_e
+        else:
+            self._err_pos[new] = fix.pos_m[new] - pos_e[new]
+            self._err_vel[new] = fix.vel_mps[new] - vel_e[new]
+        self.fresh[rows] = True
         self.any_fresh = True
-        self._fix_epoch_s[new] = epoch
-        self.fix_t_s[new] = t
+        self._fix_epoch_s[rows] = epoch
+        self.fix_t_s[rows] = t
 
     def horizontal(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The navigation solution at step ``k`` (truth read there), z untouched.
