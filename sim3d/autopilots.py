@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot._wind_kernel import wind_measurement_kernel
 from autopilot.cascade import (
     Cascade,
     CascadeCommand,
@@ -32,13 +33,7 @@ from autopilot.cascade import (
     CascadeRunner,
     EstimatedState,
 )
-from autopilot.wind_estimator import (
-    ScaledWindEstimator,
-    WindNoise,
-    air_velocity_from_specific_force,
-    steady_flight,
-    thrust_over_period,
-)
+from autopilot.wind_estimator import ScaledWindEstimator, WindNoise
 from chaoswarm.core.airframes import G_MPS2, Airframe
 from chaoswarm.core.fleet import Fleet
 
@@ -126,6 +121,9 @@ class Autopilots:
         self.thrust_world = np.zeros((n, 3))  #: (n, 3) commanded thrust (world frame), N
         self.thrust_world[:, 2] = [af.mass_kg * G_MPS2 for af in airframes]
         self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
+        self._drag_per_mass = np.zeros(n)  # (n,) each drone's nominal β, 1/m
+        for g in self.groups:
+            self._drag_per_mass[g.idx] = g.drag_per_mass
         self.estimator = ScaledWindEstimator(n, fix_period_s, WIND_NOISE)
         #: (n, 2) the estimator's wind estimate, m/s (C-ordered; replaced, never written in
         #: place, at each update: read it, do not change it)
@@ -153,27 +151,23 @@ class Autopilots:
 
         ``truth``: the state now (its velocity gives the IMU's acceleration over the
         autopilot period; its attitude and body rates are the autopilot's, as the
-        cascade's); ``alive``: (n,) drones that still fly.
+        cascade's); ``alive``: (n,) drones that still fly. The measurement is
+        :func:`~autopilot.wind_estimator.thrust_over_period`, then
+        :func:`~autopilot.wind_estimator.air_velocity_from_specific_force` with each
+        drone's nominal drag per mass, and
+        :func:`~autopilot.wind_estimator.steady_flight`, in one compiled call
+        (:func:`autopilot._wind_kernel.wind_measurement_kernel`, bit for bit).
         """
         vel = truth.vel
         if nav.any_fresh:
-            accel = (vel - self._prev_vel) / self._dt_ap
             n = vel.shape[0]
-            v_air = np.zeros((n, 2))
-            ok = np.zeros(n, dtype=bool)
-            thrust = thrust_over_period(self.thrust_world, truth.rot[:, :, 2])
-            for g in self.groups:
-                v_air[g.idx], ok[g.idx] = air_velocity_from_specific_force(
-                    thrust[g.idx],
-                    accel[g.idx],
-                    g.drag_per_mass,
-                    G_MPS2,
-                    min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
-                )
-            steady = steady_flight(
-                accel, truth.omega_b, WIND_MAX_ACCEL_MPS2, WIND_MAX_TILT_RATE_RADPS
-            )
-            valid = ok & nav.fresh & alive & steady
+            v_air, ok = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+            wind_measurement_kernel(
+                self.thrust_world, truth.rot, vel, self._prev_vel, truth.omega_b,
+                self._drag_per_mass, self._dt_ap, G_MPS2, WIND_MIN_AIRSPEED_MPS,
+                WIND_MAX_ACCEL_MPS2, WIND_MAX_TILT_RATE_RADPS, v_air, ok,
+            )  # fmt: skip
+            valid = ok & nav.fresh & alive
             self.estimator.update(nav.vel[:, :2], v_air, valid)
             self.wind_estimate_mps = np.ascontiguousarray(self.estimator.estimate_mps)
             nav.fresh[:] = False

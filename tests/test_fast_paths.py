@@ -399,3 +399,53 @@ def test_compiled_inside_test_equals_shapely() -> None:
             else:
                 uncertain += 1
     assert compiled > 4000 and uncertain > 100  # both paths were taken
+
+
+def test_compiled_wind_measurement_equals_the_numpy_forms() -> None:
+    """autopilot._wind_kernel against the numpy reference (the period's acceleration,
+    thrust_over_period, air_velocity_from_specific_force, steady_flight), bit for bit, on
+    random states: cruise, hover, zero and downward thrust, a NaN, near-zero drag force,
+    two airframes' drag per mass; both verdicts of each test occur."""
+    from autopilot._wind_kernel import wind_measurement_kernel
+    from autopilot.wind_estimator import (
+        air_velocity_from_specific_force,
+        steady_flight,
+        thrust_over_period,
+    )
+
+    rng = np.random.default_rng(17)
+    dt, g, v_min, a_max, w_max = 1 / 48, 9.80665, 1.0, 1.0, 0.45
+    seen = np.zeros(2, dtype=int)
+    for trial in range(400):
+        n = int(rng.integers(1, 9))
+        thrust = rng.normal(0, 8, (n, 3))
+        thrust[:, 2] += rng.choice([60.0, 0.0, -5.0], n, p=[0.8, 0.1, 0.1])
+        thrust[rng.random(n) < 0.05] = 0.0
+        rot = quat_xyzw_to_rotmat(np.column_stack([rng.normal(0, 0.2, (n, 3)), np.ones(n)]))
+        prev = rng.normal(0, 8, (n, 3))
+        vel = prev + rng.normal(0, 0.05, (n, 3)) * rng.choice([0.1, 1.0, 5.0], (n, 1))
+        omega = rng.normal(0, 0.4, (n, 3))
+        beta = rng.choice([0.011, 0.05], n)
+        if trial % 50 == 0:
+            thrust[0, int(rng.integers(3))] = math.nan
+        if trial % 7 == 0:  # the drag force cancels: d ≈ 0
+            vel[0] = prev[0]
+            thrust[0, :2] = 0.0
+        want_v, want_ok = np.zeros((n, 2)), np.zeros(n, dtype=bool)
+        accel = (vel - prev) / dt
+        t = thrust_over_period(thrust, rot[:, :, 2])
+        for b in np.unique(beta):
+            m = beta == b
+            want_v[m], want_ok[m] = air_velocity_from_specific_force(
+                t[m], accel[m], float(b), g, min_airspeed_mps=v_min
+            )
+        want_ok &= steady_flight(accel, omega, a_max, w_max)
+        v_air, ok = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+        wind_measurement_kernel(thrust, rot, vel, prev, omega, beta, dt, g, v_min, a_max, w_max,
+                                v_air, ok)  # fmt: skip
+        nan = np.isnan(want_v)  # NaN where the NaN went, every other value bit for bit
+        assert np.array_equal(np.isnan(v_air), nan)
+        assert np.array_equal(v_air[~nan].view(np.int64), want_v[~nan].view(np.int64))
+        assert np.array_equal(ok, want_ok)
+        seen += [int(ok.sum()), int((~ok).sum())]
+    assert seen.min() > 200
