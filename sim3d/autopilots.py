@@ -25,14 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.cascade import Cascade, CascadeCommand, CascadeConfig, CascadeState, EstimatedState
-from autopilot.wind_estimator import (
-    ScaledWindEstimator,
-    WindNoise,
-    air_velocity_from_specific_force,
-    steady_flight,
-    thrust_over_period,
+from autopilot._wind_kernel import wind_measurement_kernel
+from autopilot.cascade import (
+    Cascade,
+    CascadeCommand,
+    CascadeConfig,
+    CascadeRunner,
+    EstimatedState,
 )
+from autopilot.wind_estimator import ScaledWindEstimator, WindNoise
 from chaoswarm.core.airframes import G_MPS2, Airframe
 from chaoswarm.core.fleet import Fleet
 
@@ -71,7 +72,7 @@ class _Group:
     idx: NDArray[np.intp] | slice  #: which drones (a slice when the group is the whole fleet)
     n_rotors: int
     cascade: Cascade
-    state: CascadeState | None
+    runner: CascadeRunner | None  #: the cascade flown in place (set by Autopilots.start)
     drag_per_mass: float  #: nominal β = c_xy / m, 1/m
 
 
@@ -120,7 +121,13 @@ class Autopilots:
         self.thrust_world = np.zeros((n, 3))  #: (n, 3) commanded thrust (world frame), N
         self.thrust_world[:, 2] = [af.mass_kg * G_MPS2 for af in airframes]
         self.v_top = np.array([af.max_speed_mps for af in airframes], dtype=np.float64)
+        self._drag_per_mass = np.zeros(n)  # (n,) each drone's nominal β, 1/m
+        for g in self.groups:
+            self._drag_per_mass[g.idx] = g.drag_per_mass
         self.estimator = ScaledWindEstimator(n, fix_period_s, WIND_NOISE)
+        #: (n, 2) the estimator's wind estimate, m/s (C-ordered; replaced, never written in
+        #: place, at each update: read it, do not change it)
+        self.wind_estimate_mps = np.ascontiguousarray(self.estimator.estimate_mps)
         self._prev_vel = np.zeros((n, 3))
         #: the (track, speed) flown after the guards, (n,) rad and m/s
         self.fly_track, self.fly_speed = np.zeros(n), np.zeros(n)
@@ -128,7 +135,8 @@ class Autopilots:
     def start(self, nav: Navigation, truth: TrueState) -> None:
         """The cascades' initial states from the first navigation solution."""
         for g in self.groups:
-            g.state = g.cascade.initial_state(self._estimated(g, nav, truth))
+            state = g.cascade.initial_state(self._estimated(g, nav, truth))
+            g.runner = CascadeRunner(g.cascade, state, self._dt_ap)
         self._prev_vel = truth.vel.copy()
 
     @staticmethod
@@ -143,28 +151,25 @@ class Autopilots:
 
         ``truth``: the state now (its velocity gives the IMU's acceleration over the
         autopilot period; its attitude and body rates are the autopilot's, as the
-        cascade's); ``alive``: (n,) drones that still fly.
+        cascade's); ``alive``: (n,) drones that still fly. The measurement is
+        :func:`~autopilot.wind_estimator.thrust_over_period`, then
+        :func:`~autopilot.wind_estimator.air_velocity_from_specific_force` with each
+        drone's nominal drag per mass, and
+        :func:`~autopilot.wind_estimator.steady_flight`, in one compiled call
+        (:func:`autopilot._wind_kernel.wind_measurement_kernel`, bit for bit).
         """
         vel = truth.vel
         if nav.any_fresh:
-            accel = (vel - self._prev_vel) / self._dt_ap
             n = vel.shape[0]
-            v_air = np.zeros((n, 2))
-            ok = np.zeros(n, dtype=bool)
-            thrust = thrust_over_period(self.thrust_world, truth.rot[:, :, 2])
-            for g in self.groups:
-                v_air[g.idx], ok[g.idx] = air_velocity_from_specific_force(
-                    thrust[g.idx],
-                    accel[g.idx],
-                    g.drag_per_mass,
-                    G_MPS2,
-                    min_airspeed_mps=WIND_MIN_AIRSPEED_MPS,
-                )
-            steady = steady_flight(
-                accel, truth.omega_b, WIND_MAX_ACCEL_MPS2, WIND_MAX_TILT_RATE_RADPS
-            )
-            valid = ok & nav.fresh & alive & steady
+            v_air, ok = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+            wind_measurement_kernel(
+                self.thrust_world, truth.rot, vel, self._prev_vel, truth.omega_b,
+                self._drag_per_mass, self._dt_ap, G_MPS2, WIND_MIN_AIRSPEED_MPS,
+                WIND_MAX_ACCEL_MPS2, WIND_MAX_TILT_RATE_RADPS, v_air, ok,
+            )  # fmt: skip
+            valid = ok & nav.fresh & alive
             self.estimator.update(nav.vel[:, :2], v_air, valid)
+            self.wind_estimate_mps = np.ascontiguousarray(self.estimator.estimate_mps)
             nav.fresh[:] = False
             nav.any_fresh = False
         self._prev_vel = vel
@@ -173,21 +178,15 @@ class Autopilots:
         """One autopilot step of every cascade on ``cmd``, the (n,) track (rad), speed (m/s)
         and altitude (m) to fly: sets :attr:`rotor_cmd` and :attr:`thrust_world`."""
         self.fly_track, self.fly_speed = cmd.track_rad, cmd.ground_speed_mps
-        wind_est = self.estimator.estimate_mps
+        wind_est = self.wind_estimate_mps
         for g in self.groups:
-            s = g.idx
-            whole = isinstance(s, slice)  # one model: cmd and the estimate as they are
-            out, g.state = g.cascade.step(
-                g.state,  # type: ignore[arg-type]  # set by start()
-                self._estimated(g, nav, truth),
-                cmd
-                if whole
-                else CascadeCommand(cmd.track_rad[s], cmd.ground_speed_mps[s], cmd.altitude_m[s]),
-                wind_est if whole else wind_est[s],
-                self._dt_ap,
-            )
-            if isinstance(s, slice):
-                self.rotor_cmd[:, : g.n_rotors] = out.rotor_speed_radps
+            s, run = g.idx, g.runner
+            assert run is not None, "Autopilots.start() first"
+            if isinstance(s, slice):  # one model: cmd, the estimate and the arrays as they are
+                run.step(self._estimated(g, nav, truth), cmd, wind_est)
+                self.rotor_cmd[:, : g.n_rotors] = run.rotor_speed_radps
             else:
-                self.rotor_cmd[s, : g.n_rotors] = out.rotor_speed_radps
-            self.thrust_world[s] = out.thrust_world_n
+                sub = CascadeCommand(cmd.track_rad[s], cmd.ground_speed_mps[s], cmd.altitude_m[s])
+                run.step(self._estimated(g, nav, truth), sub, wind_est[s])
+                self.rotor_cmd[s, : g.n_rotors] = run.rotor_speed_radps
+            self.thrust_world[s] = run.thrust_world_n

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from chaoswarm.core.airframes import Airframe
 from chaoswarm.core.geometry import Obstacles
 
-from ._fence_kernel import distance_kernel, fence_kernel
+from ._fence_kernel import contains_kernel, distance_kernel, fence_kernel
 from ._guard_kernel import hypot_matches_python, neighbour_kernel, obstacle_kernel
 
 __all__ = [
@@ -46,6 +46,7 @@ __all__ = [
     "GUARD_REACTION_S",
     "NEIGHBOUR_MARGIN_M",
     "BoundarySegments",
+    "CommandVelocity",
     "DroneBodies",
     "Geofence",
     "NeighbourGuard",
@@ -99,17 +100,32 @@ class BoundarySegments:
     polygon: Any  #: the shapely polygon (prepared), for :meth:`contains`
     #: contiguous (ax, ay, dx, dy, 1/len²), each (s,): the hot loop's operands
     _cols: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
+    #: (e, 4) every ring edge (x0, y0, x1, y1) as the rings give it, for the compiled
+    #: inside test; None where shapely alone answers (an invalid polygon)
+    _edges: FloatArray | None = field(init=False, repr=False, compare=False)
+    _edge_margin_m: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a, d = self.start_m, self.delta_m
         cols = (a[:, 0], a[:, 1], d[:, 0], d[:, 1], 1.0 / self.len2_m2)
         object.__setattr__(self, "_cols", tuple(np.ascontiguousarray(c) for c in cols))
+        edges = None
+        if self.polygon.is_valid:  # the even-odd rule is shapely's answer on valid rings
+            rings = [np.asarray(r.coords, dtype=np.float64)[:, :2] for r in self._rings()]
+            edges = np.concatenate([np.hstack([r[:-1], r[1:]]) for r in rings])
+        object.__setattr__(self, "_edges", edges)
+        # far above the few-ulp round-off of a crossing's x, far below any real distance
+        scale = max((float(np.abs(e).max()) for e in [a, d] if e.size), default=0.0)
+        object.__setattr__(self, "_edge_margin_m", 1e-9 * (1.0 + scale))
+
+    def _rings(self) -> tuple[Any, ...]:
+        return (self.polygon.exterior, *self.polygon.interiors)
 
     @classmethod
     def from_polygon(cls, polygon: Any) -> BoundarySegments:
         """Segments of a shapely polygon's exterior and interior rings (holes)."""
         starts, deltas = [], []
-        for ring in (polygon.exterior, *polygon.interiors):
+        for ring in (polygon.exterior, *polygon.interiors):  # = _rings()
             xy = np.asarray(ring.coords, dtype=np.float64)[:, :2]  # closed: last == first
             d = np.diff(xy, axis=0)
             keep = np.hypot(d[:, 0], d[:, 1]) > 1e-9
@@ -167,10 +183,17 @@ class BoundarySegments:
     def contains(self, xy_m: FloatArray) -> NDArray[np.bool_]:
         """(n,) whether each position is strictly inside Ω (in a hole or on the outline: not).
 
-        ``shapely.contains_xy`` on the prepared polygon (its ufunc, called directly):
-        vectorised over the points, and a fraction of a numpy crossing-number test's cost
-        at a few drones.
+        ``shapely.contains_xy`` on the prepared polygon (its ufunc, called directly), or
+        its answer by the compiled crossing number
+        (:func:`sim3d._fence_kernel.contains_kernel`, a third of the ufunc's cost at a
+        few drones) when that is certain: every point finite and farther than a nanometre
+        per kilometre of coordinates from the outline (else shapely answers them all).
         """
+        if self._edges is not None:
+            xy = np.ascontiguousarray(xy_m, dtype=np.float64)
+            out = np.empty(xy.shape[0], dtype=np.bool_)
+            if contains_kernel(xy, self._edges, self._edge_margin_m, out):
+                return out
         return _contains_xy(self.polygon, xy_m[:, 0], xy_m[:, 1])
 
     def outside_m(self, xy_m: FloatArray) -> FloatArray:
@@ -274,6 +297,36 @@ def _heading_velocity(track: FloatArray, speed: FloatArray) -> FloatArray:
     np.sin(track, out=v[:, 1])
     v *= speed[:, None]
     return v
+
+
+class CommandVelocity:
+    """The ground velocity of one autopilot step's command, shared by the guards.
+
+    The fence, the neighbour guard and the obstacle guard each need the (n, 2) velocity
+    speed · (cos track, sin track) of the command they receive, and most steps each passes
+    the command on unchanged (the same arrays): :meth:`of` computes it once per (track,
+    speed) pair of arrays and hands the same (read-only by convention) array to the next
+    guard. The plant :meth:`clear` s it at every autopilot step, before the guards run (its
+    delivered-command arrays are rewritten in place between steps).
+    """
+
+    __slots__ = ("_speed", "_track", "_v")
+
+    def __init__(self) -> None:
+        self._track: FloatArray | None = None
+        self._speed: FloatArray | None = None
+        self._v: FloatArray = np.zeros((0, 2))
+
+    def clear(self) -> None:
+        """Forget the last command (a new autopilot step)."""
+        self._track = self._speed = None
+
+    def of(self, track: FloatArray, speed: FloatArray) -> FloatArray:
+        """(n, 2) m/s: :func:`_heading_velocity` of ``track`` (rad), ``speed`` (m/s)."""
+        if track is not self._track or speed is not self._speed:
+            self._v = _heading_velocity(track, speed)
+            self._track, self._speed = track, speed
+        return self._v
 
 
 def _stop_bound_m(fast_mps: _F, brake_mps2: _F, reaction_s: float) -> _F:
@@ -553,6 +606,13 @@ class _Guard:
         self.armed = False  #: some drone may reach the hazard this tick
         self.brake_mps2 = np.asarray(bodies.brake_mps2, dtype=np.float64)  #: (n,) m/s²
         self._a_l = self.brake_mps2.tolist()  # as Python floats, for the scalar scans
+        #: the command velocity shared with the other guards (None: computed per call)
+        self.command_velocity: CommandVelocity | None = None
+
+    def _velocity(self, track: FloatArray, speed: FloatArray) -> FloatArray:
+        """(n, 2) ground velocity of the command (m/s), through :attr:`command_velocity`."""
+        shared = self.command_velocity
+        return _heading_velocity(track, speed) if shared is None else shared.of(track, speed)
 
     def _counted(
         self,
@@ -614,6 +674,8 @@ class ObstacleGuard(_Guard):
         half_span = np.asarray(bodies.half_span_m, dtype=np.float64)
         #: (n, m) the disc as the airframe's centre sees it
         self.guard_r = self.radius_m[None, :] + half_span[:, None] + GUARD_MARGIN_M
+        # the compiled scan's outputs, read into lists at once: allocated once
+        self._out, self._capped = np.empty((bodies.n, 2)), np.empty(bodies.n, dtype=np.bool_)
 
     def arm(self, pos_m: FloatArray, v_mps: FloatArray, dt_s: float) -> None:
         """Arm for this tick only if some drone could reach a disc's guard zone.
@@ -647,7 +709,7 @@ class ObstacleGuard(_Guard):
         drone, rx, ry, dist, gap = self._pairs(pos_m, vel_m, speed)
         if not drone:
             return track, speed
-        v = _heading_velocity(track, speed)  # (n, 2)
+        v = self._velocity(track, speed)  # (n, 2)
         # The few pairs left, in Python floats: the full computation's operations and order.
         a_l = self._a_l
         ux, uy, v_allow = [], [], []
@@ -667,9 +729,8 @@ class ObstacleGuard(_Guard):
         """:meth:`apply` for a few (drone, disc) pairs: the sparse scan in one compiled loop
         (:func:`sim3d._guard_kernel.obstacle_kernel`; the bound of :meth:`_pairs` on the
         faster of |speed| and √(v_x² + v_y²), the cap of :func:`_cap_pairs`, bit for bit)."""
-        v = _heading_velocity(track, speed)  # (n, 2)
-        out = np.empty_like(v)
-        capped = np.empty(v.shape[0], dtype=np.bool_)
+        v = self._velocity(track, speed)  # (n, 2)
+        out, capped = self._out, self._capped
         status = obstacle_kernel(
             pos, vel_now, np.asarray(speed, dtype=np.float64), v, self.cx, self.cy,
             self.guard_r, self.brake_mps2, GUARD_REACTION_S, _SKIP_REL, _SKIP_ABS_M, out,
@@ -810,7 +871,7 @@ class Geofence(_Guard):
 
         ``xy``, ``vel_now``: (n, 2) navigation position, m, and velocity, m/s.
         """
-        v = _heading_velocity(track, speed)
+        v = self._velocity(track, speed)
         v, hit = geofence_velocity(
             xy,
             v,
@@ -910,6 +971,8 @@ class NeighbourGuard(_Guard):
         #: changed in place: the compiled scan copies each new one into its table once)
         self.views: list[PeerView | None] = [None] * bodies.n
         self._table = _ViewTable(bodies.n)
+        n = bodies.n  # the compiled scan's outputs, read into lists at once: allocated once
+        self._scan_out = (np.empty((n * n, 4)), np.empty((n, 2)), np.empty(n, dtype=np.bool_))
         self._compiled = hypot_matches_python()  # else the Python scan (another CPython)
 
     def arm(
@@ -955,7 +1018,7 @@ class NeighbourGuard(_Guard):
     def apply(
         self,
         t_s: float,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         nav_pos: FloatArray,
         nav_vel: FloatArray,
         track: FloatArray,
@@ -963,16 +1026,15 @@ class NeighbourGuard(_Guard):
     ) -> TrackSpeed:
         """The (track, speed) to fly, (n,) rad and m/s; counts the drones it changed.
 
-        ``t_s``: now, s; ``flying``: (n,) which drones fly; ``nav_pos``/``nav_vel``: (n, ≥ 2)
+        ``t_s``: now, s; ``flying``: (n,) which drones fly (a bool array is taken as it is
+        by the compiled scan, a list converted); ``nav_pos``/``nav_vel``: (n, ≥ 2)
         navigation solution, m and m/s; ``track``/``speed``: (n,) the command so far.
         """
-        vel_cmd = _heading_velocity(track, speed)
+        vel_cmd = self._velocity(track, speed)
         if not self._compiled:
             return self._apply_python(t_s, flying, nav_pos, nav_vel, vel_cmd, track, speed)
         tab = self._table.synced(self.views)
-        n = vel_cmd.shape[0]
-        out, hit = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
-        pairs = np.empty((n * n, 4))
+        pairs, out, hit = self._scan_out
         status, m, n_capped = neighbour_kernel(
             t_s, np.asarray(flying, dtype=np.bool_), tab.has, tab.t, tab.q, tab.w, tab.live,
             nav_pos, vel_cmd, nav_vel, self.brake_mps2, self._radius, GUARD_REACTION_S,
@@ -993,7 +1055,7 @@ class NeighbourGuard(_Guard):
     def _apply_python(
         self,
         t_s: float,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         nav_pos: FloatArray,
         nav_vel: FloatArray,
         vel_cmd: FloatArray,
@@ -1013,7 +1075,7 @@ class NeighbourGuard(_Guard):
 
     def _dense_cap(
         self,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         nav_vel: FloatArray,
         vel_cmd: FloatArray,
         drone: list[int],
@@ -1038,7 +1100,7 @@ class NeighbourGuard(_Guard):
     def _pairs(
         self,
         t: float,
-        flying: list[bool],
+        flying: list[bool] | NDArray[np.bool_],
         p: list[list[float]],
         vc: list[list[float]],
         vn: list[list[float]],

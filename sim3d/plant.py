@@ -155,6 +155,7 @@ from .guards import (
     GEOFENCE_MARGIN_M,
     NEIGHBOUR_MARGIN_M,
     BoundarySegments,
+    CommandVelocity,
     DroneBodies,
     Geofence,
     NeighbourGuard,
@@ -216,6 +217,15 @@ def _world_of(spec: PlantSpec) -> World:
     )
 
 
+def _shared_command_velocity(*guards: ObstacleGuard | Geofence | NeighbourGuard) -> CommandVelocity:
+    """One autopilot step's command velocity, shared by the guards (the plant clears it
+    every step)."""
+    shared = CommandVelocity()
+    for guard in guards:
+        guard.command_velocity = shared
+    return shared
+
+
 class PhysicsPlant:
     """n PyBullet multirotors flying the swarm's commands through links, GNSS and wind.
 
@@ -270,17 +280,18 @@ class PhysicsPlant:
         gnss = gnss_params_from_config(spec.stages.gnss)
         self._fence = Geofence(spec.area.polygon, bodies, gnss.total_sigma_m, enabled=geofence)
         self._nbr = NeighbourGuard(bodies, gnss.total_sigma_m, enabled=neighbour_guard)
+        self._cmd_vel = _shared_command_velocity(self._obstacle, self._fence, self._nbr)
         # The bodies fly the drawn airframes; guards, cascades and the estimator the nominal.
         self.mismatch = Mismatch.draw(airframes, float(pc.model_mismatch), int(spec.seed))
         self._swarm = self._spawn(airframes, bodies.half_span_m, gnss)
-        self._wind: WindField = wind_from_config(
+        wind: WindField = wind_from_config(
             spec.stages.wind,
             rng=rng_for(int(spec.seed), Stream.WIND),
             altitude_m=float(spec.altitude_m),
             dt_s=1.0 / self.autopilot_hz,
         )
-        # A steady uniform field is sampled once (the hot loop then skips the call).
-        self._wind_steady = isinstance(self._wind, ConstantWind | NoWind)
+        # A steady uniform field is sampled once (_start), the hot loop then skips it: None.
+        self._wind = None if isinstance(wind, ConstantWind | NoWind) else wind
         self._link = Telemetry(
             spec.stages.link, n, self.physics_hz, spec.tick_s, int(spec.seed),
             np.asarray(spec.start_heading_rad, dtype=np.float64), float(spec.altitude_m),
@@ -291,7 +302,7 @@ class PhysicsPlant:
         )
         self._events = EventLog()
         self._landing = LandMode(self._swarm, self.autopilot_hz, self._events)
-        self._start()
+        self._start(wind)
 
     def _spawn(
         self, airframes: list, half_span: NDArray[np.float64], gnss: GnssParams
@@ -330,14 +341,14 @@ class PhysicsPlant:
         self._nav = Navigation(gnss, swarm, self.physics_hz, self.autopilot_hz, int(spec.seed))
         return swarm
 
-    def _start(self) -> None:
-        """Initial state, first fix, the pre-flight reports and the first log sample."""
+    def _start(self, wind: WindField) -> None:
+        """Initial state and wind, first fix, the pre-flight reports, the first log sample."""
         nav, link, ap = self._nav, self._link, self._ap
         truth = nav.truth
         truth.read(0)
         nav.pos, nav.vel = truth.pos.copy(), truth.vel.copy()
         ap.start(nav, truth)
-        self._wind_now = self._wind.velocity(0.0, truth.pos)
+        self._wind_now = wind.velocity(0.0, truth.pos)
         nav.epoch(0)
         # The pre-flight fix, taken on the ground link before the mission starts.
         link.rep_pos = nav.horizontal(0)[0][:, :2].copy()
@@ -393,7 +404,7 @@ class PhysicsPlant:
     @property
     def wind_estimate_mps(self) -> NDArray[np.float64]:
         """(n, 2) onboard wind estimates (east, north), m/s."""
-        return self._ap.estimator.estimate_mps
+        return self._ap.wind_estimate_mps.copy()
 
     @property
     def gnss_params(self) -> GnssParams:
@@ -496,6 +507,7 @@ class PhysicsPlant:
         nav.solve(k)  # the last fix propagated by the IMU (lag-free), baro z
         self._ap.estimate_wind(truth, nav, self._swarm.alive)
         track, speed, alt = self._landing.setpoints(k * self._dt, nav, truth, self._link)
+        self._cmd_vel.clear()  # the delivered command arrays were rewritten in place
         if self._fence.near:
             self._fence.note_outside(pos[:, :2], self._swarm.alive)
             if self._fence.enabled:
@@ -503,7 +515,7 @@ class PhysicsPlant:
         # The neighbour guard acts before the obstacle guard: its view of the others is
         # relayed telemetry (late, GNSS errors), the obstacle guard's range sensor is exact.
         if self._nbr.armed:
-            flying = (self._swarm.status == _FLYING).tolist()
+            flying = self._swarm.status == _FLYING  # (n,) bool, as the compiled scan takes it
             track, speed = self._nbr.apply(k * self._dt, flying, nav.pos, nav.vel, track, speed)
         # The obstacle guard acts last: where a disc comes closer to the outline than the
         # two margins together there is no command satisfying both, and a touch is a crash
@@ -512,13 +524,13 @@ class PhysicsPlant:
             track, speed = self._obstacle.apply(pos, vel, track, speed)
         self._ap.fly(CascadeCommand(track, speed, alt), nav, truth)
         # The wind at the drones, for the drag of the next autopilot period.
-        if not self._wind_steady:
+        if self._wind is not None:
             self._wind_now = self._wind.velocity(k * self._dt, pos)
 
     def _observe(self, arrived: NDArray[np.bool_]) -> Observation:
         active = self._swarm.status == _FLYING
         # The wind estimate rides in the constructor (dataclasses.replace costs ~10 µs a tick).
-        wind = self._ap.estimator.estimate_mps.copy()
+        wind = self._ap.wind_estimate_mps.copy()
         return self._link.observation(
             self._k * self._dt, arrived, active, self._swarm.energy_wh, wind
         )
@@ -540,7 +552,7 @@ class PhysicsPlant:
                 z=truth.pos[:, 2].copy(),
                 cmd_track=ap.fly_track.copy(),
                 cmd_speed=ap.fly_speed.copy(),
-                wind_est=ap.estimator.estimate_mps,
+                wind_est=ap.wind_estimate_mps,
                 wind_true=self._wind_now[:, :2].copy(),
                 reporting=obs.reporting.copy(),
                 report_err=np.hypot(d[:, 0], d[:, 1]),

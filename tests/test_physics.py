@@ -394,3 +394,62 @@ def test_a_drone_going_out_inside_a_block_gets_no_more_thrust_or_energy() -> Non
         assert s.energy_wh[0] == pytest.approx(p_w * ev.t_s / 3600.0, rel=1e-9)
         assert s.power_w[0] == 0.0 and s.rotor_speed_radps[0].max() == 0.0
         assert abs(s.state().pos_m[1, 2] - 10.0) < 1e-6
+
+
+def test_the_contact_screen_never_skips_a_step_with_a_contact_that_matters() -> None:
+    """The block's contact query is skipped only where sim3d.multirotor._ContactScreen
+    proves no drone can touch the ground, an obstacle or another drone. Flown into all
+    three (a drone blown into a cylinder, two blown into each other, one dropped onto the
+    ground), every physics step whose screen said quiet has no drone contact in
+    PyBullet's own query after it; the screen says quiet far from everything and not in
+    the last steps before each contact."""
+    from sim3d.multirotor import _CONTACT_TOL_M
+
+    af = load_airframe("x500")
+    obs = Obstacles(center_m=np.array([[8.0, 0.0]]), radius_m=np.array([1.5]))
+    with World(obstacles=obs) as w:
+        start = [[0, 0, 10.0], [-3.0, 30.0, 10.0], [3.0, 30.0, 10.0], [0, -30.0, 3.0]]
+        s = MultirotorSwarm(w, [af] * 4, start)
+        wind = np.array([[20.0, 0, 0], [15.0, 0, 0], [-15.0, 0, 0], [0, 0, 0]])
+        cmd = hover_cmd(s)
+        cmd[3] = 0.0  # idle rotors: falls 3 m
+        quiet_steps = 0
+        for k in range(3 * 240):
+            s.state()  # the cache at this step (reading never changes the physics)
+            quiet = s._screen.quiet(s._s, w.step_count, s._st.alive, s.dt_s)
+            s.step(cmd, wind)
+            drones = set(s.body_ids)
+            hits = [
+                c for c in p.getContactPoints(physicsClientId=w.cid)
+                if (c[1] in drones or c[2] in drones) and c[8] <= _CONTACT_TOL_M
+            ]  # fmt: skip
+            assert not (quiet and hits), f"step {k}: quiet, but {len(hits)} contacts"
+            quiet_steps += quiet
+        assert s.alive.tolist() == [False, False, False, False]
+        assert {e.reason for e in s.crash_events} == {
+            OutReason.OBSTACLE,
+            OutReason.COLLISION,
+            OutReason.GROUND_IMPACT,
+        }
+        assert quiet_steps > 50  # far from everything at the start
+
+
+def test_true_state_is_state_and_rotation_in_one_read() -> None:
+    """MultirotorSwarm.true_state (the navigation's per-step read) gives state()'s position,
+    velocity and body rates and rotation(), bit for bit, as copies of its own."""
+    af = load_airframe("x500")
+    with World() as w:
+        s = MultirotorSwarm(w, [af, af], [[0, 0, 10.0], [5, 0, 10.0]], start_yaw_rad=[0.3, -1.0])
+        wind = np.array([[6.0, -2.0, 0.0], [0.0, 4.0, 0.0]])
+        cmd = hover_cmd(s)
+        cmd[:, 0] *= 1.02  # one rotor faster: the bodies turn
+        for _ in range(30):
+            s.step(cmd, wind)
+        pos, vel, omega_b, rot = s.true_state()
+        ref = s.state()
+        for a, b in zip((pos, vel, omega_b, rot), (ref.pos_m, ref.vel_mps, ref.omega_body_radps,
+                                                     s.rotation()), strict=True):  # fmt: skip
+            assert np.array_equal(a, b)
+        assert np.any(omega_b != 0.0) and np.any(vel != 0.0)  # it moved and turned
+        pos[:] = 0.0
+        assert np.array_equal(s.true_state()[0], ref.pos_m)  # a copy, not the cache
