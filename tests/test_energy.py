@@ -221,3 +221,21 @@ def test_schedule_ends_where_the_trim_does_and_is_held_from_there(monkeypatch) -
     m = PowerModel.from_airframe(af)
     assert len(m.rotor_speed_ratio) == 11  # 0, 0.5, ..., 5 m/s
     assert float(m.rotor_speed_ratio_at(9.0)) == m.rotor_speed_ratio[-1]
+
+
+def test_fleet_power_reuses_the_last_result_only_for_the_same_speeds() -> None:
+    from chaoswarm.plants.energy import FleetPower
+
+    m = PowerModel.from_airframe(load_airframe("matrice300"))
+    fleet = FleetPower([m, m], np.array([23.0, 23.0]))
+    v = np.array([12.0, 9.0])
+    first = fleet.electric_power_w(v)
+    assert fleet.electric_power_w(v.copy()) is first  # same speeds: the same result
+    with pytest.raises(ValueError):
+        first[0] = 0.0  # read-only, so no caller can spoil the next hit
+    v[1] = 3.0  # the caller rewrites its array in place: a new answer, not the old one
+    np.testing.assert_array_equal(
+        fleet.electric_power_w(v), [float(m.power_w(12.0)), float(m.power_w(3.0))]
+    )
+    both = fleet.electric_power_w(np.array([[12.0, 9.0], [0.0, 0.0]]))
+    np.testing.assert_array_equal(both[0], first)  # (k, n) calls are computed, never reused

@@ -87,32 +87,37 @@ def shaft_power_w(
     return profile + np.asarray(pi_w) * induced_ratio + np.asarray(parasite_coeff_w_per_mps3) * v**3
 
 
-def schedule_ratio(speed_mps: ArrayLike, table: NDArray[np.float64]) -> NDArray[np.float64]:
-    """r(V) from a rotor-speed schedule sampled every :data:`SCHEDULE_STEP_MPS` from V = 0.
+class Schedules:
+    """Rotor-speed schedules r(V), one per drone, for a vectorised lookup.
 
-    Linear interpolation, held at the last entry beyond the table (as ``np.interp``).
+    Each schedule is sampled every :data:`SCHEDULE_STEP_MPS` from V = 0 and padded with its
+    last entry; :meth:`ratio` interpolates linearly and holds the last entry beyond the table
+    (as ``np.interp``).
 
     Parameters
     ----------
-    speed_mps
-        Airspeed, m/s: any shape for a (L,) ``table``; (n,) or (k, n) for an (n, L) table
-        (one schedule per drone, the drones along the last axis).
     table
-        (L,) or (n, L) r at V = 0, step, ..., (L − 1) step.
+        (n, L) r at V = 0, step, ..., (L − 1) step, one row per drone.
     """
-    v = np.abs(np.asarray(speed_mps, dtype=np.float64))
-    last = table.shape[-1] - 1
-    if last == 0:
-        return np.broadcast_to(table[..., 0], np.broadcast_shapes(v.shape, table.shape[:-1]))
-    f = v / SCHEDULE_STEP_MPS
-    i0 = np.minimum(f, last - 1).astype(np.intp)  # floor: f >= 0
-    t = np.minimum(f - i0, 1.0)
-    if table.ndim == 1:
-        lo, hi = table[i0], table[i0 + 1]
-    else:
-        cols = np.arange(table.shape[0])
-        lo, hi = table[cols, i0], table[cols, i0 + 1]
-    return lo + (hi - lo) * t
+
+    def __init__(self, table: NDArray[np.float64]) -> None:
+        table = np.ascontiguousarray(table, dtype=np.float64)
+        n, width = table.shape
+        self._last = width - 1
+        self._lo = table.ravel()
+        # hi − lo per node (the last node's is 0: past the table r is held)
+        self._delta = np.diff(table, axis=1, append=table[:, -1:]).ravel()
+        self._row = np.arange(n, dtype=np.intp) * width
+
+    def ratio(self, speed_abs_mps: NDArray[np.float64]) -> NDArray[np.float64]:
+        """r at ``speed_abs_mps`` (..., n) |V|, m/s (the drones along the last axis)."""
+        if self._last == 0:
+            return np.broadcast_to(self._lo, speed_abs_mps.shape)
+        f = speed_abs_mps / SCHEDULE_STEP_MPS
+        i0 = np.minimum(f, self._last - 1).astype(np.intp)  # floor: f >= 0
+        t = np.minimum(f - i0, 1.0)
+        i0 += self._row
+        return self._lo[i0] + self._delta[i0] * t
 
 
 _SCHEDULES: dict[tuple[object, ...], tuple[float, ...]] = {}
@@ -216,7 +221,8 @@ class PowerModel:
 
     def rotor_speed_ratio_at(self, speed_mps: ArrayLike) -> NDArray[np.float64]:
         """r(V) = Ω(V) / Ω_h at ``speed_mps`` (any shape), from the schedule."""
-        return schedule_ratio(speed_mps, np.asarray(self.rotor_speed_ratio))
+        v = np.abs(np.asarray(speed_mps, dtype=np.float64))
+        return Schedules(np.asarray([self.rotor_speed_ratio])).ratio(v[..., None])[..., 0]
 
     def power_w(self, speed_mps: ArrayLike) -> NDArray[np.float64]:
         """Electrical power P(V) / efficiency, W; vectorised over ``speed_mps``."""
@@ -290,30 +296,46 @@ class FleetPower:
         self._efficiency = col("efficiency")
         self._two_v0_sq = 2.0 * col("v0_mps") ** 2
         self._u_tip_sq = col("u_tip_mps") ** 2
-        # (n, L) rotor-speed schedules, each padded with its last entry (= held, as in
-        # schedule_ratio) to the longest
+        # (n, L) rotor-speed schedules, each padded with its last entry (= held) to the longest
         width = max(len(m.rotor_speed_ratio) for m in models) if models else 1
-        self._ratio = np.array(
-            [
-                m.rotor_speed_ratio + m.rotor_speed_ratio[-1:] * (width - len(m.rotor_speed_ratio))
-                for m in models
-            ],
-            dtype=np.float64,
-        ).reshape(len(models), width)
+        self._ratio = Schedules(
+            np.array(
+                [m.rotor_speed_ratio + m.rotor_speed_ratio[-1:] * (width - len(m.rotor_speed_ratio))
+                 for m in models],
+                dtype=np.float64,
+            ).reshape(len(models), width)
+        )  # fmt: skip
         # An upper bound on the electrical power at any speed the plant can fly, W: while
         # every drone has the energy for a whole step at this power, no drone can run out
         # within the step, and the per-drone flight-time computation can be skipped.
         grid_v = np.linspace(0.0, 1.0, 257)[:, None] * max_speed_mps[None, :]
         #: (n,) upper bound on the electrical power at any speed in [0, max_speed], W
-        self.bound_w = 2.0 * np.max(self.electric_power_w(grid_v), axis=0) + 1.0
+        self.bound_w = 2.0 * np.max(self._power(grid_v), axis=0) + 1.0
+        self._last_speed = np.full(len(models), np.nan)  # NaN == NaN is False: no hit
+        self._last_power = self._last_speed
 
     def electric_power_w(self, speed_mps: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Electrical power at ``speed_mps`` (n,) or (k, n), W: shaft power / efficiency."""
+        """Electrical power at ``speed_mps`` (n,) or (k, n), W: shaft power / efficiency.
+
+        An (n,) call with the same speeds as the last one returns the last (read-only) result:
+        drones at cruise fly the same speed tick after tick.
+        """
+        last = self._last_speed
+        if speed_mps.ndim == 1 and last.shape == speed_mps.shape and (last == speed_mps).all():
+            return self._last_power
+        p = self._power(speed_mps)
+        if speed_mps.ndim == 1:
+            self._last_speed = speed_mps.copy()
+            p.flags.writeable = False
+            self._last_power = p
+        return p
+
+    def _power(self, speed_mps: NDArray[np.float64]) -> NDArray[np.float64]:
         v = np.abs(speed_mps)
         v2 = v**2
         x = v2 / self._two_v0_sq
         induced_ratio = np.sqrt(1.0 / (np.sqrt(1.0 + x * x) + x))
-        r = schedule_ratio(v, self._ratio)
+        r = self._ratio.ratio(v)
         profile = self._p0_w * r * (r * r + 3.0 * v2 / self._u_tip_sq)
         p = profile + self._pi_w * induced_ratio + self._parasite * v**3
         return p / self._efficiency
