@@ -42,7 +42,7 @@ from chaoswarm.core.errors import ScenarioError
 from chaoswarm.core.rotor import level_trim
 
 #: Airspeed step of the rotor-speed schedule r(V), m/s (linear interpolation in between; the
-#: schedule's curvature keeps that within 1e-4 of the trim, tests/test_energy.py).
+#: schedule's curvature keeps that within 1e-3 of the trim, tests/test_energy.py).
 SCHEDULE_STEP_MPS = 0.5
 
 
