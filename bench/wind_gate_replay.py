@@ -6,8 +6,10 @@ and the estimator as it was before the fix (no tilt-rate bound, the start-of-per
 direction), its commands recorded, and the same command history replayed open loop three
 times: before the fix, after it (crab on both), and crab off. Printed: per seed and mean ±
 sd of ``wind_estimate_error_mps`` and ``track_error_deg``, and the paired after − before
-difference with its standard error. "Before" is emulated by switching the two changes off
-in ``sim3d.autopilots`` (it reproduces the pre-fix numbers exactly).
+difference with its standard error. "Before" is emulated in ``sim3d.autopilots`` by an
+infinite tilt-rate bound and, in place of the compiled measurement, the numpy reference
+forms of ``autopilot.wind_estimator`` without ``thrust_over_period`` (the kernel equals them
+bit for bit, tests/test_fast_paths.py, so this reproduces the pre-fix numbers exactly).
 
 Usage::
 
@@ -26,21 +28,37 @@ from typing import Any
 import numpy as np
 
 import sim3d.autopilots as aps
+from autopilot.wind_estimator import air_velocity_from_specific_force, steady_flight
 from chaoswarm.mission.replay import record_mission, replay
 from chaoswarm.mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("wind_estimate_error_mps", "track_error_deg")
-_FIX = (aps.WIND_MAX_TILT_RATE_RADPS, aps.thrust_over_period)
+_FIX = (aps.WIND_MAX_TILT_RATE_RADPS, aps.wind_measurement_kernel)
+
+
+def _measurement_before_fix(
+    thrust, _rot, vel, prev_vel, omega_b, drag, dt_s, g, v_min, a_max, w_max, v_air, ok
+) -> None:
+    """``wind_measurement_kernel``'s arguments, with the start-of-period thrust direction
+    (no ``thrust_over_period``), from the numpy reference forms."""
+    a = (vel - prev_vel) / dt_s
+    steady = steady_flight(a, omega_b, a_max, w_max)
+    for beta in np.unique(drag):  # the nominal drag per mass of each airframe
+        sel = drag == beta
+        v_air[sel], valid = air_velocity_from_specific_force(
+            thrust[sel], a[sel], float(beta), g, v_min
+        )
+        ok[sel] = valid & steady[sel]
 
 
 def _fix(on: bool) -> None:
     """The estimator after (True) or before (False) the calm-air fix."""
     if on:
-        aps.WIND_MAX_TILT_RATE_RADPS, aps.thrust_over_period = _FIX
+        aps.WIND_MAX_TILT_RATE_RADPS, aps.wind_measurement_kernel = _FIX
     else:
         aps.WIND_MAX_TILT_RATE_RADPS = math.inf
-        aps.thrust_over_period = lambda thrust, _z: thrust
+        aps.wind_measurement_kernel = _measurement_before_fix
 
 
 def _one(job: tuple[str, int, float, float]) -> dict[str, Any]:
